@@ -1,0 +1,171 @@
+//! Message types, named by direction. No nalgebra types: arrays with the order documented.
+
+use heapless::String;
+use serde::{Deserialize, Serialize};
+
+/// Protocol version carried in [`Hello`]; bump on any incompatible change.
+pub const PROTOCOL_VERSION: u16 = 1;
+/// UART baud rate of the device link (UART0 on Teensy pins 0/1). About 6× the telemetry rate.
+pub const BAUD_RATE: u32 = 460_800;
+/// USB vendor and product IDs of a Teensy running serial firmware (PJRC).
+pub const TEENSY_USB_VID: u16 = 0x16C0;
+/// See [`TEENSY_USB_VID`].
+pub const TEENSY_USB_PID: u16 = 0x0483;
+/// Longest log text, bytes.
+pub const LOG_TEXT_MAX: usize = 96;
+
+/// A frame as it is serialised: a sequence number (per direction, wrapping) and one message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frame<M> {
+    /// Increments by one per frame sent; the receiver counts gaps as drops.
+    pub seq: u32,
+    /// The message.
+    pub msg: M,
+}
+
+/// Device → host messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum DeviceMsg {
+    /// Sent at start and on request: versions and the configuration in use.
+    Hello(Hello),
+    /// One IMU sample.
+    Imu(Imu),
+    /// One optical frame.
+    Optical(Optical),
+    /// The estimator's output after an optical frame.
+    Estimate(EstimateMsg),
+    /// Counters and timing of the device.
+    Status(Status),
+    /// Human-readable text (startup, errors, panics).
+    Log(Log),
+    /// Answer to [`HostMsg::Ping`] with the same token.
+    Pong(u32),
+}
+
+/// Host → device messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HostMsg {
+    /// Liveness check; answered by [`DeviceMsg::Pong`].
+    Ping(u32),
+    /// Replace the estimator configuration (postcard bytes of the configuration, with its hash).
+    SetConfig(SetConfig),
+    /// Start streaming.
+    Start,
+    /// Stop streaming.
+    Stop,
+}
+
+/// Versions and configuration identity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hello {
+    /// [`PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u16,
+    /// Firmware version, `[major, minor, patch]`.
+    pub firmware_version: [u16; 3],
+    /// FNV-1a 32-bit hash of the estimator configuration in use.
+    pub config_hash: u32,
+    /// LEDs on the beacon the device expects (2 or 3).
+    pub led_count: u8,
+    /// 0 = time-multiplexed LED slots, 1 = frequency division.
+    pub optical_scheme: u8,
+}
+
+/// One IMU sample, body frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Imu {
+    /// Sample time, µs since device start.
+    pub t_us: u64,
+    /// Angular rate `[x, y, z]`, rad/s.
+    pub gyro_rad_s: [f32; 3],
+    /// Specific force `[x, y, z]`, m/s².
+    pub accel_m_s2: [f32; 3],
+}
+
+/// One optical frame: amplitudes in volts, order `[A1, A2, A3, B1, B2, B3, C1, C2, C3]`
+/// (photodiode letter, LED number); LED3 entries are 0 on a two-LED beacon.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Optical {
+    /// Frame time (end of the last slot), µs since device start.
+    pub t_us: u64,
+    /// End of each LED's slot, µs since device start (all equal under frequency division).
+    pub slot_end_us: [u64; 3],
+    /// LEDs in use (2 or 3).
+    pub led_count: u8,
+    /// Amplitudes, V.
+    pub amplitude_v: [f32; 9],
+}
+
+/// The estimator's output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EstimateMsg {
+    /// Time of the optical frame it follows, µs.
+    pub t_us: u64,
+    /// Position `[x, y, z]` in the world frame, m.
+    pub position_m: [f32; 3],
+    /// Velocity in the robot frame `[forward, left]`, m/s.
+    pub velocity_body_m_s: [f32; 2],
+    /// Orientation body → world `[w, x, y, z]`.
+    pub q_wxyz: [f32; 4],
+    /// Position covariance, row-major 3×3, m².
+    pub position_cov_m2: [f32; 9],
+    /// Heading variance, rad².
+    pub yaw_var_rad2: f32,
+    /// `inlock_core::Health` bits.
+    pub health: u32,
+}
+
+/// Device counters and loop timing.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Status {
+    /// Time of the report, µs.
+    pub t_us: u64,
+    /// Frames sent since start.
+    pub frames_sent: u32,
+    /// Frames dropped because the transmit buffer was full.
+    pub tx_dropped: u32,
+    /// Host frames received with a bad CRC or framing.
+    pub rx_errors: u32,
+    /// Control-loop overruns (a slot's work did not finish within the slot).
+    pub overruns: u32,
+    /// Worst estimator step since the last report, µs.
+    pub step_max_us: u32,
+    /// Mean estimator step since the last report, µs.
+    pub step_mean_us: u32,
+    /// I2C errors talking to the IMU.
+    pub i2c_errors: u32,
+    /// ADC samples at full scale.
+    pub adc_saturations: u32,
+    /// Device-side `Health` bits.
+    pub health: u32,
+}
+
+/// Severity of a [`Log`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LogLevel {
+    /// Informational.
+    Info,
+    /// Something unexpected that the device handled.
+    Warn,
+    /// A failure (panic reports use this before the reset).
+    Error,
+}
+
+/// Log text.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Log {
+    /// Time, µs.
+    pub t_us: u64,
+    /// Severity.
+    pub level: LogLevel,
+    /// UTF-8 text, at most [`LOG_TEXT_MAX`] bytes.
+    pub text: String<LOG_TEXT_MAX>,
+}
+
+/// A new estimator configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SetConfig {
+    /// FNV-1a 32-bit hash of `bytes`.
+    pub config_hash: u32,
+    /// postcard encoding of `inlock_core` configuration.
+    pub bytes: heapless::Vec<u8, 192>,
+}

@@ -1,0 +1,220 @@
+//! `cargo xtask test`: every check of the project, in order, each timed; failures are collected
+//! and reported together in a closing summary table. Exit status is non-zero if any step failed.
+
+use crate::provision::{self, MCU_TARGET, Tools};
+use crate::util::{cargo, firmware_cargo, root, run as sh};
+use anyhow::{Result, anyhow};
+use std::time::{Duration, Instant};
+
+/// Arguments of `cargo xtask test`.
+#[derive(Debug, clap::Args)]
+pub struct TestArgs {
+    /// Skip the slow external checks (QEMU, teensy_loader_cli, the Rerun viewer, the Python
+    /// readers); the summary lists each skipped step.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// What a step can use: the provisioned tools, or why they are missing.
+#[derive(Debug)]
+pub struct Ctx {
+    tools: Result<Tools, String>,
+}
+
+impl Ctx {
+    /// The provisioned tools, or the provisioning error.
+    pub fn tools(&self) -> Result<&Tools> {
+        self.tools
+            .as_ref()
+            .map_err(|e| anyhow!("provisioning failed earlier: {e}"))
+    }
+}
+
+/// One check.
+pub struct Step {
+    /// Shown in the log and the summary, e.g. `test inlock-core`.
+    pub name: String,
+    /// Needs real external programs and is skipped (and said so) by `--quick`.
+    pub external: bool,
+    /// The check itself.
+    pub action: Box<dyn Fn(&Ctx) -> Result<()>>,
+}
+
+impl Step {
+    pub fn new(name: impl Into<String>, action: impl Fn(&Ctx) -> Result<()> + 'static) -> Self {
+        Step {
+            name: name.into(),
+            external: false,
+            action: Box::new(action),
+        }
+    }
+    #[allow(dead_code)] // used as the external checks land
+    pub fn external(
+        name: impl Into<String>,
+        action: impl Fn(&Ctx) -> Result<()> + 'static,
+    ) -> Self {
+        Step {
+            name: name.into(),
+            external: true,
+            action: Box::new(action),
+        }
+    }
+}
+
+enum Outcome {
+    Passed,
+    Failed(String),
+    Skipped,
+}
+
+/// Host workspace members, read from the folders the workspace globs.
+fn members() -> Vec<String> {
+    let mut names = Vec::new();
+    for dir in ["crates", "tools"] {
+        let Ok(entries) = std::fs::read_dir(root().join(dir)) else {
+            continue;
+        };
+        let mut found: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().join("Cargo.toml").is_file())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        found.sort();
+        names.extend(found);
+    }
+    names.push("xtask".into());
+    names
+}
+
+fn firmware_exists() -> bool {
+    root().join("firmware/Cargo.toml").is_file()
+}
+
+fn steps() -> Vec<Step> {
+    let mut steps = vec![
+        Step::new("fmt (root)", |_| {
+            sh(cargo().args(["fmt", "--all", "--", "--check"]))
+        }),
+        Step::new("clippy (root)", |_| {
+            sh(cargo().args([
+                "clippy",
+                "--workspace",
+                "--all-targets",
+                "--",
+                "-D",
+                "warnings",
+            ]))
+        }),
+    ];
+    if firmware_exists() {
+        steps.push(Step::new("fmt (firmware)", |_| {
+            sh(firmware_cargo().args(["fmt", "--all", "--", "--check"]))
+        }));
+        steps.push(Step::new("clippy (firmware)", |_| {
+            sh(firmware_cargo().args(["clippy", "--workspace", "--", "-D", "warnings"]))
+        }));
+    }
+    for member in members() {
+        let name = member.clone();
+        steps.push(Step::new(format!("test {member}"), move |ctx| {
+            let mut cmd = cargo();
+            cmd.args(["test", "-p", &name]);
+            // Tests that need external programs are #[ignore]d for plain `cargo test` and run
+            // here with the provisioned tools passed in the environment.
+            if let Ok(tools) = ctx.tools() {
+                cmd.env("INLOCK_PYTHON", &tools.python)
+                    .env("INLOCK_RERUN", &tools.rerun);
+                cmd.args(["--", "--include-ignored"]);
+            }
+            sh(&mut cmd)
+        }));
+    }
+    steps.push(Step::new(format!("no_std build for {MCU_TARGET}"), |_| {
+        sh(cargo().args([
+            "build",
+            "-p",
+            "inlock-core",
+            "-p",
+            "inlock-wire",
+            "--target",
+            MCU_TARGET,
+        ]))
+    }));
+    steps.extend(crate::flash::test_steps());
+    steps.extend(crate::mcu_bench::test_steps());
+    steps.extend(crate::replay::test_steps());
+    steps
+}
+
+pub fn run(args: &TestArgs) -> Result<()> {
+    let started = Instant::now();
+    let mut results: Vec<(String, Outcome, Duration)> = Vec::new();
+
+    // Provisioning comes first; its failure fails the steps that need the tools, by name.
+    let t = Instant::now();
+    let tools = provision::rust_target()
+        .and_then(|_| {
+            if args.quick {
+                Ok(())
+            } else {
+                provision::debian()
+            }
+        })
+        .and_then(|_| provision::python());
+    let ctx = Ctx {
+        tools: tools.map_err(|e| format!("{e:#}")),
+    };
+    results.push((
+        "provision".into(),
+        match &ctx.tools {
+            Ok(_) => Outcome::Passed,
+            Err(e) => Outcome::Failed(e.clone()),
+        },
+        t.elapsed(),
+    ));
+
+    for step in steps() {
+        if args.quick && step.external {
+            eprintln!("\n=== {} — skipped (--quick)", step.name);
+            results.push((step.name, Outcome::Skipped, Duration::ZERO));
+            continue;
+        }
+        eprintln!("\n=== {}", step.name);
+        let t = Instant::now();
+        let outcome = match (step.action)(&ctx) {
+            Ok(()) => Outcome::Passed,
+            Err(e) => {
+                eprintln!("=== {} FAILED: {e:#}", step.name);
+                Outcome::Failed(format!("{e:#}"))
+            }
+        };
+        results.push((step.name, outcome, t.elapsed()));
+    }
+
+    println!("\n{:<44} {:>9}  result", "step", "time");
+    let (mut passed, mut failed, mut skipped) = (0, 0, 0);
+    for (name, outcome, took) in &results {
+        let result = match outcome {
+            Outcome::Passed => {
+                passed += 1;
+                "ok".to_string()
+            }
+            Outcome::Failed(why) => {
+                failed += 1;
+                format!("FAILED: {}", why.lines().next().unwrap_or(""))
+            }
+            Outcome::Skipped => {
+                skipped += 1;
+                "skipped (--quick)".to_string()
+            }
+        };
+        println!("{name:<44} {:>8.1}s  {result}", took.as_secs_f64());
+    }
+    println!("total {:.1}s", started.elapsed().as_secs_f64());
+    println!("xtask: {passed} passed, {failed} failed, {skipped} skipped");
+    if failed > 0 {
+        Err(anyhow!("{failed} step(s) failed"))
+    } else {
+        Ok(())
+    }
+}

@@ -109,3 +109,12 @@ pub struct Estimate {
     /// Health and rejection flags.
     pub health: Health,
 }
+
+/// One input to the estimator, in arrival order (multi-rate: IMU at its rate, optics at theirs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Input {
+    /// An IMU sample.
+    Imu(ImuSample),
+    /// An optical frame.
+    Optical(OpticalFrame),
+}

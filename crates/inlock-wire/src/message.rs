@@ -13,6 +13,8 @@ pub const TEENSY_USB_VID: u16 = 0x16C0;
 pub const TEENSY_USB_PID: u16 = 0x0483;
 /// Longest log text, bytes.
 pub const LOG_TEXT_MAX: usize = 96;
+/// Longest configuration carried by [`SetConfig`], bytes.
+pub const SET_CONFIG_MAX: usize = 192;
 
 /// A frame as it is serialised: a sequence number (per direction, wrapping) and one message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,6 +45,8 @@ pub enum DeviceMsg {
 }
 
 /// Host → device messages.
+// No Box in no_std: the configuration travels inline (about 200 bytes, on the host side only).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum HostMsg {
     /// Liveness check; answered by [`DeviceMsg::Pong`].
@@ -167,5 +171,5 @@ pub struct SetConfig {
     /// FNV-1a 32-bit hash of `bytes`.
     pub config_hash: u32,
     /// postcard encoding of `inlock_core` configuration.
-    pub bytes: heapless::Vec<u8, 192>,
+    pub bytes: heapless::Vec<u8, SET_CONFIG_MAX>,
 }

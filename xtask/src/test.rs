@@ -19,6 +19,8 @@ pub struct TestArgs {
 #[derive(Debug)]
 pub struct Ctx {
     tools: Result<Tools, String>,
+    /// `--quick`: external checks are skipped, and so are the #[ignore]d tests that need them.
+    pub quick: bool,
 }
 
 impl Ctx {

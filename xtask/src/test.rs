@@ -123,10 +123,17 @@ fn steps() -> Vec<Step> {
             cmd.args(["test", "-p", &name]);
             // Tests that need external programs are #[ignore]d for plain `cargo test` and run
             // here with the provisioned tools passed in the environment.
-            if let Ok(tools) = ctx.tools() {
-                cmd.env("INLOCK_PYTHON", &tools.python)
-                    .env("INLOCK_RERUN", &tools.rerun);
-                cmd.args(["--", "--include-ignored"]);
+            match ctx.tools() {
+                Ok(tools) => {
+                    cmd.env("INLOCK_PYTHON", &tools.python)
+                        .env("INLOCK_RERUN", &tools.rerun);
+                    if !ctx.quick {
+                        cmd.args(["--", "--include-ignored"]);
+                    }
+                }
+                // Without the tools the #[ignore]d tests cannot run: fail rather than skip them.
+                Err(e) if !ctx.quick => return Err(e),
+                Err(_) => {}
             }
             sh(&mut cmd)
         }));
@@ -165,6 +172,7 @@ pub fn run(args: &TestArgs) -> Result<()> {
         .and_then(|_| provision::python());
     let ctx = Ctx {
         tools: tools.map_err(|e| format!("{e:#}")),
+        quick: args.quick,
     };
     results.push((
         "provision".into(),
@@ -213,6 +221,11 @@ pub fn run(args: &TestArgs) -> Result<()> {
         println!("{name:<44} {:>8.1}s  {result}", took.as_secs_f64());
     }
     println!("total {:.1}s", started.elapsed().as_secs_f64());
+    if args.quick {
+        println!(
+            "--quick: external checks and the #[ignore]d tests that need external programs were not run"
+        );
+    }
     println!("xtask: {passed} passed, {failed} failed, {skipped} skipped");
     if failed > 0 {
         Err(anyhow!("{failed} step(s) failed"))

@@ -1,0 +1,131 @@
+//! Full-mode configuration (filter tuning) and the physical-model calibration (fitted
+//! parameters, noise model, residuals), both serde so they live in the TOML files of `data/`.
+
+use serde::{Deserialize, Serialize};
+
+use super::model::ModelParams;
+use crate::types::{MAX_LEDS, PD_COUNT};
+
+/// Tuning of the full-mode estimator. Every field has a default (serde `default`), so a config
+/// file only names what it changes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FullConfig {
+    /// Innovation gate on the normalised innovation squared of one log-amplitude channel
+    /// (chi-square, 1 degree of freedom; 16 = 4 sigma).
+    pub gate_nis: f32,
+    /// Amplitudes at or above this are treated as saturated and dropped, V.
+    pub saturation_v: f32,
+    /// Amplitudes (after the offset) at or below this are treated as occluded and dropped, V.
+    pub min_amplitude_v: f32,
+    /// White-noise acceleration driving the forward velocity, m/s²/√Hz.
+    pub accel_noise_m_s2: f32,
+    /// White-noise acceleration driving the lateral velocity (small for a differential drive), m/s²/√Hz.
+    pub lateral_accel_noise_m_s2: f32,
+    /// Random walk of the horizontal position (model error), m/√s.
+    pub position_noise_m: f32,
+    /// Random walk of the height (floor unevenness, ramps beyond the tilt model), m/√s.
+    pub height_noise_m: f32,
+    /// Random walk of the heading (gyroscope noise), rad/√s.
+    pub yaw_noise_rad: f32,
+    /// Random walk of the yaw-rate bias, rad/s/√s.
+    pub yaw_bias_noise_rad_s: f32,
+    /// Model-error floor added to every channel's log-amplitude standard deviation, dimensionless.
+    pub model_noise_ln: f32,
+    /// Multiplier on the calibrated measurement standard deviation (accounts for correlated
+    /// errors between channels that the sequential update treats as independent), dimensionless.
+    pub noise_scale: f32,
+    /// Tilt filter proportional gain, rad/s per unit error.
+    pub tilt_kp: f32,
+    /// Tilt filter integral (gyro bias) gain, rad/s² per unit error.
+    pub tilt_ki: f32,
+    /// Accelerometer samples whose norm (after removing the robot's own acceleration) differs from
+    /// g by more than this do not correct the tilt, m/s².
+    pub accel_gate_m_s2: f32,
+    /// Without any accepted channel for this long the filter re-initialises from a multi-start
+    /// solve when the beacon is seen again, s.
+    pub lost_timeout_s: f32,
+    /// After this many consecutive frames in which more than half the valid channels fail the gate
+    /// the filter re-initialises (it has lost track).
+    pub reinit_gated_frames: u16,
+    /// Optical frames further apart than this restart the filter, s.
+    pub max_dt_s: f32,
+    /// Time of each LED's measurement relative to the frame timestamp, s (negative = earlier;
+    /// with time multiplexing LED1's slot precedes LED2's; zero for frequency division).
+    pub led_time_offset_s: [f32; MAX_LEDS],
+    /// A multi-start solution is accepted when its RMS normalised residual is at most this.
+    pub init_max_rms: f32,
+    /// Initial standard deviation of the velocity after a (re-)initialisation, m/s.
+    pub init_velocity_sigma_m_s: f32,
+    /// Initial standard deviation of the yaw-rate bias, rad/s.
+    pub init_bias_sigma_rad_s: f32,
+}
+
+impl Default for FullConfig {
+    fn default() -> Self {
+        FullConfig {
+            gate_nis: 16.0,
+            saturation_v: 3.25,
+            min_amplitude_v: 0.01,
+            accel_noise_m_s2: 0.5,
+            lateral_accel_noise_m_s2: 0.1,
+            position_noise_m: 0.002,
+            height_noise_m: 0.01,
+            yaw_noise_rad: 0.003,
+            yaw_bias_noise_rad_s: 0.0005,
+            model_noise_ln: 0.003,
+            noise_scale: 1.0,
+            tilt_kp: 1.0,
+            tilt_ki: 0.02,
+            accel_gate_m_s2: 1.0,
+            lost_timeout_s: 0.5,
+            reinit_gated_frames: 10,
+            max_dt_s: 1.0,
+            led_time_offset_s: [0.0; MAX_LEDS],
+            init_max_rms: 4.0,
+            init_velocity_sigma_m_s: 0.3,
+            init_bias_sigma_rad_s: 0.02,
+        }
+    }
+}
+
+/// The physical-model calibration: fitted parameters, the measurement-noise model and the fit
+/// residuals (the full-mode counterpart of the paper's curve coefficients).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelCalibration {
+    /// Fitted model parameters.
+    pub params: ModelParams,
+    /// Proportional part of the amplitude noise: standard deviation of `ln V` at large `V`.
+    pub noise_rel: f32,
+    /// Additive part of the amplitude noise, standard deviation in V (contributes `noise_abs_v / V`
+    /// to the standard deviation of `ln V`).
+    pub noise_abs_v: f32,
+    /// RMS residual of `ln V` per channel `[pd][led]` after the fit, dimensionless.
+    pub residual_rms_ln: [[f32; MAX_LEDS]; PD_COUNT],
+    /// RMS residual of `V` per channel `[pd][led]` after the fit, V.
+    pub residual_rms_v: [[f32; MAX_LEDS]; PD_COUNT],
+    /// Channel samples used in the final iteration.
+    pub samples_used: u32,
+    /// Channel samples rejected as outliers, saturated or non-positive.
+    pub samples_rejected: u32,
+    /// Levenberg–Marquardt iterations run.
+    pub iterations: u32,
+}
+
+impl ModelCalibration {
+    /// An uncalibrated model: the given parameters with a nominal noise model (1 % proportional,
+    /// 2 mV additive) and no residuals.
+    pub fn nominal(params: ModelParams) -> Self {
+        ModelCalibration {
+            params,
+            noise_rel: 0.01,
+            noise_abs_v: 0.002,
+            residual_rms_ln: [[0.0; MAX_LEDS]; PD_COUNT],
+            residual_rms_v: [[0.0; MAX_LEDS]; PD_COUNT],
+            samples_used: 0,
+            samples_rejected: 0,
+            iterations: 0,
+        }
+    }
+}

@@ -1,0 +1,143 @@
+//! The full-mode EKF: state `[x, y, z, yaw, v_x, v_y, b_yaw]` — position of PD A in the world
+//! frame (m), heading (rad), velocity in the robot's own frame (m/s, as in MODEL.md §7) and the
+//! bias of the yaw rate the tilt filter hands over (rad/s).
+//!
+//! Cost matters on the soft-float Cortex-M4, so both steps exploit sparsity: the transition is
+//! `F = I + G` with at most nine non-zeros in `G`, propagated as `P + G P + P Gᵀ + G P Gᵀ` in
+//! two sparse passes; measurements are scalar (one log amplitude at a time) with a Jacobian row
+//! that is non-zero in `x, y, z, yaw` only, applied sequentially with the symmetric update.
+#![allow(non_snake_case)]
+
+/// State dimension.
+pub const N: usize = 7;
+/// State indices.
+pub const IX: usize = 0;
+/// y index.
+pub const IY: usize = 1;
+/// z index.
+pub const IZ: usize = 2;
+/// Heading index.
+pub const IPSI: usize = 3;
+/// Forward velocity index.
+pub const IVX: usize = 4;
+/// Lateral velocity index.
+pub const IVY: usize = 5;
+/// Yaw-rate bias index.
+pub const IB: usize = 6;
+
+/// Filter state and covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ekf {
+    /// State vector.
+    pub x: [f32; N],
+    /// Covariance, symmetric.
+    pub P: [[f32; N]; N],
+}
+
+/// One non-zero of `G = F - I`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GEntry {
+    /// Row.
+    pub i: u8,
+    /// Column.
+    pub k: u8,
+    /// Value.
+    pub g: f32,
+}
+
+/// Outcome of a scalar update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Update {
+    /// Applied.
+    Used,
+    /// Rejected by the innovation gate.
+    Gated,
+    /// Numerically unusable (non-positive innovation variance).
+    Degenerate,
+}
+
+impl Ekf {
+    /// A filter at `x` with diagonal covariance `var`.
+    pub fn new(x: [f32; N], var: [f32; N]) -> Self {
+        let mut P = [[0.0; N]; N];
+        for i in 0..N {
+            P[i][i] = var[i];
+        }
+        Ekf { x, P }
+    }
+
+    /// Covariance prediction `P <- F P Fᵀ + diag(q)` for `F = I + G` (sparse `G`).
+    pub fn propagate(&mut self, g: &[GEntry], q: &[f32; N]) {
+        let mut A = self.P;
+        for e in g {
+            let (i, k) = (e.i as usize, e.k as usize);
+            for c in 0..N {
+                A[i][c] += e.g * self.P[k][c];
+            }
+        }
+        let mut B = A;
+        for e in g {
+            let (i, k) = (e.i as usize, e.k as usize);
+            for r in 0..N {
+                B[r][i] += e.g * A[r][k];
+            }
+        }
+        for i in 0..N {
+            B[i][i] += q[i];
+        }
+        self.P = B;
+        self.symmetrise();
+    }
+
+    /// Scalar update with innovation `nu`, Jacobian row `h` over `(x, y, z, yaw)`, variance `r`,
+    /// gated at `nu² / S > gate`. `dx` accumulates the correction (for the linearised innovation
+    /// of later channels of the same frame).
+    pub fn update4(&mut self, nu: f32, h: &[f32; 4], r: f32, gate: f32) -> Update {
+        let mut pht = [0.0f32; N];
+        for (row, out) in self.P.iter().zip(pht.iter_mut()) {
+            *out = row[0] * h[0] + row[1] * h[1] + row[2] * h[2] + row[3] * h[3];
+        }
+        let s = h[0] * pht[0] + h[1] * pht[1] + h[2] * pht[2] + h[3] * pht[3] + r;
+        if !(s > 0.0) || !s.is_finite() {
+            return Update::Degenerate;
+        }
+        let inv_s = 1.0 / s;
+        if nu * nu * inv_s > gate {
+            return Update::Gated;
+        }
+        let a = nu * inv_s;
+        for i in 0..N {
+            self.x[i] += pht[i] * a;
+        }
+        for i in 0..N {
+            let ki = pht[i] * inv_s;
+            for j in i..N {
+                let v = self.P[i][j] - ki * pht[j];
+                self.P[i][j] = v;
+                self.P[j][i] = v;
+            }
+        }
+        for i in 0..N {
+            if !(self.P[i][i] > 1e-12) {
+                self.P[i][i] = 1e-12;
+            }
+        }
+        Update::Used
+    }
+
+    fn symmetrise(&mut self) {
+        for i in 0..N {
+            for j in (i + 1)..N {
+                let v = 0.5 * (self.P[i][j] + self.P[j][i]);
+                self.P[i][j] = v;
+                self.P[j][i] = v;
+            }
+        }
+    }
+
+    /// True when the state and covariance are finite.
+    pub fn finite(&self) -> bool {
+        self.x.iter().all(|v| v.is_finite())
+            && self.P.iter().all(|r| r.iter().all(|v| v.is_finite()))
+    }
+}

@@ -1,0 +1,465 @@
+//! The full-mode estimator pipeline: tilt filter on every IMU sample, and on every optical frame
+//! an EKF prediction with the integrated yaw rate, per-channel validation (saturation, occlusion,
+//! non-finite), sequential scalar updates on the log amplitudes through the physical model with
+//! innovation gating, and loss / recovery handling with a multi-start re-initialisation.
+
+use super::config::{FullConfig, ModelCalibration};
+use super::ekf::{Ekf, GEntry, IB, IPSI, IVX, IVY, IX, IY, IZ, N, Update};
+use super::model::rotation;
+use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
+use super::tilt::TiltFilter;
+use crate::types::{Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
+
+/// Counters of what the estimator did (for evaluation and the health display).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FullStats {
+    /// Optical frames seen.
+    pub frames: u32,
+    /// Channel updates applied.
+    pub channels_used: u32,
+    /// Channels rejected by the innovation gate.
+    pub channels_gated: u32,
+    /// Channels dropped as saturated.
+    pub channels_saturated: u32,
+    /// Channels dropped as occluded / non-positive.
+    pub channels_dark: u32,
+    /// (Re-)initialisations from the multi-start solve.
+    pub inits: u32,
+}
+
+/// The full-mode estimator.
+#[derive(Debug, Clone)]
+pub struct FullEstimator {
+    cfg: FullConfig,
+    cal: ModelCalibration,
+    pre: Pre,
+    tilt: TiltFilter,
+    ekf: Ekf,
+    initialised: bool,
+    last_imu_us: Option<u64>,
+    last_opt_us: Option<u64>,
+    yaw_accum_rad: f32,
+    imu_dt_accum_s: f32,
+    imu_seen: bool,
+    last_gyro_z: f32,
+    fwd_accel_m_s2: f32,
+    unseen_s: f32,
+    bad_frames: u16,
+    last_health: Health,
+    stats: FullStats,
+}
+
+const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-4];
+
+impl FullEstimator {
+    /// A full-mode estimator from its tuning and the physical-model calibration.
+    pub fn new(cfg: &FullConfig, cal: &ModelCalibration) -> Self {
+        FullEstimator {
+            cfg: *cfg,
+            cal: *cal,
+            pre: Pre::new(&cal.params),
+            tilt: TiltFilter::default(),
+            ekf: Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0], DIAG0),
+            initialised: false,
+            last_imu_us: None,
+            last_opt_us: None,
+            yaw_accum_rad: 0.0,
+            imu_dt_accum_s: 0.0,
+            imu_seen: false,
+            last_gyro_z: 0.0,
+            fwd_accel_m_s2: 0.0,
+            unseen_s: 0.0,
+            bad_frames: 0,
+            last_health: Health::default(),
+            stats: FullStats::default(),
+        }
+    }
+
+    /// What the estimator did so far.
+    pub fn stats(&self) -> FullStats {
+        self.stats
+    }
+
+    /// The EKF state `[x, y, z, yaw, v_x, v_y, b_yaw]`.
+    pub fn state(&self) -> [f32; N] {
+        self.ekf.x
+    }
+
+    /// True once the EKF has been initialised (and not lost since).
+    pub fn initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// Feeds one input; returns an estimate after optical frames.
+    pub fn push(&mut self, input: &Input) -> Option<Estimate> {
+        match input {
+            Input::Imu(s) => {
+                self.push_imu(s);
+                None
+            }
+            Input::Optical(f) => Some(self.push_optical(f)),
+        }
+    }
+
+    /// One IMU sample: tilt filter step and yaw-rate integration.
+    pub fn push_imu(&mut self, s: &ImuSample) -> Health {
+        let mut h = Health::default();
+        let ok = s.gyro_rad_s.iter().all(|v| v.is_finite() && v.abs() < 40.0)
+            && s.accel_m_s2
+                .iter()
+                .all(|v| v.is_finite() && v.abs() < 160.0);
+        if !ok {
+            h.insert(Health::IMU_REJECTED);
+            return h;
+        }
+        let dt = match self.last_imu_us {
+            None => 0.0,
+            Some(t0) if s.t_us <= t0 => {
+                h.insert(Health::TIME_BACKWARDS);
+                return h;
+            }
+            Some(t0) => {
+                let dt = (s.t_us - t0) as f32 * 1e-6;
+                if dt > 0.1 {
+                    // A gap: do not integrate across it.
+                    h.insert(Health::TIME_GAP);
+                    0.0
+                } else {
+                    dt
+                }
+            }
+        };
+        self.last_imu_us = Some(s.t_us);
+        self.imu_seen = true;
+        let (vx, vy) = if self.initialised {
+            (self.ekf.x[IVX], self.ekf.x[IVY])
+        } else {
+            (0.0, 0.0)
+        };
+        let wz = s.gyro_rad_s[2];
+        self.last_gyro_z = wz;
+        let kin = [self.fwd_accel_m_s2 - wz * vy, wz * vx, 0.0];
+        let rate = self.tilt.update(
+            s.gyro_rad_s,
+            s.accel_m_s2,
+            kin,
+            dt,
+            self.cfg.tilt_kp,
+            self.cfg.tilt_ki,
+            self.cfg.accel_gate_m_s2,
+        );
+        self.yaw_accum_rad += rate * dt;
+        self.imu_dt_accum_s += dt;
+        h
+    }
+
+    fn tilt_rotation(&self) -> [[f32; 3]; 3] {
+        rotation(self.tilt.tilt_quaternion())
+    }
+
+    fn measurements(&mut self, f: &OpticalFrame, health: &mut Health) -> Meas {
+        let mut m = Meas::default();
+        let n = (f.led_count as usize).min(self.pre.n_leds);
+        let floor2 = self.cfg.model_noise_ln * self.cfg.model_noise_ln;
+        let rel2 = self.cal.noise_rel * self.cal.noise_rel;
+        let abs2 = self.cal.noise_abs_v * self.cal.noise_abs_v;
+        let scale = self.cfg.noise_scale.max(0.1);
+        for j in 0..PD_COUNT {
+            for i in 0..n {
+                let v = f.amplitude_v[j][i];
+                if !v.is_finite() {
+                    health.insert(Health::REJECT_NON_FINITE);
+                    continue;
+                }
+                if v >= self.cfg.saturation_v {
+                    health.insert(Health::REJECT_SATURATED);
+                    self.stats.channels_saturated += 1;
+                    continue;
+                }
+                let vc = v - self.pre.offset_v[j][i];
+                if !(vc > self.cfg.min_amplitude_v) {
+                    health.insert(Health::REJECT_NON_POSITIVE);
+                    self.stats.channels_dark += 1;
+                    continue;
+                }
+                let var = rel2 + abs2 / (vc * vc) + floor2;
+                m.z[j][i] = libm::logf(vc);
+                m.w[j][i] = 1.0 / (scale * libm::sqrtf(var));
+            }
+        }
+        m
+    }
+
+    fn try_init(&mut self, m: &Meas) -> bool {
+        let tilt = self.tilt_rotation();
+        let Some((p, rms)) = multistart(&self.pre, m, &tilt) else {
+            return false;
+        };
+        if !(rms <= self.cfg.init_max_rms) {
+            return false;
+        }
+        let vs = self.cfg.init_velocity_sigma_m_s;
+        let bs = self.cfg.init_bias_sigma_rad_s;
+        let b = if self.stats.inits > 0 {
+            self.ekf.x[IB]
+        } else {
+            0.0
+        };
+        self.ekf = Ekf::new(
+            [p[0], p[1], p[2], p[3], 0.0, 0.0, b],
+            [
+                0.05 * 0.05,
+                0.05 * 0.05,
+                0.05 * 0.05,
+                0.05 * 0.05,
+                vs * vs,
+                vs * vs,
+                bs * bs,
+            ],
+        );
+        self.initialised = true;
+        self.unseen_s = 0.0;
+        self.bad_frames = 0;
+        self.stats.inits += 1;
+        true
+    }
+
+    fn predict(&mut self, dt: f32) {
+        let x = &mut self.ekf.x;
+        let dpsi = if self.imu_dt_accum_s > 0.0 {
+            self.yaw_accum_rad - x[IB] * self.imu_dt_accum_s
+        } else {
+            0.0
+        };
+        let psi_mid = x[IPSI] + 0.5 * dpsi;
+        let (s, c) = libm::sincosf(psi_mid);
+        let t = rotation(self.tilt.tilt_quaternion());
+        let (vx, vy) = (x[IVX], x[IVY]);
+        let w = [
+            t[0][0] * vx + t[0][1] * vy,
+            t[1][0] * vx + t[1][1] * vy,
+            t[2][0] * vx + t[2][1] * vy,
+        ];
+        x[IX] += dt * (c * w[0] - s * w[1]);
+        x[IY] += dt * (s * w[0] + c * w[1]);
+        x[IZ] += dt * w[2];
+        x[IPSI] = wrap(x[IPSI] + dpsi);
+        let g = [
+            GEntry {
+                i: IX as u8,
+                k: IPSI as u8,
+                g: dt * (-s * w[0] - c * w[1]),
+            },
+            GEntry {
+                i: IX as u8,
+                k: IVX as u8,
+                g: dt * (c * t[0][0] - s * t[1][0]),
+            },
+            GEntry {
+                i: IX as u8,
+                k: IVY as u8,
+                g: dt * (c * t[0][1] - s * t[1][1]),
+            },
+            GEntry {
+                i: IY as u8,
+                k: IPSI as u8,
+                g: dt * (c * w[0] - s * w[1]),
+            },
+            GEntry {
+                i: IY as u8,
+                k: IVX as u8,
+                g: dt * (s * t[0][0] + c * t[1][0]),
+            },
+            GEntry {
+                i: IY as u8,
+                k: IVY as u8,
+                g: dt * (s * t[0][1] + c * t[1][1]),
+            },
+            GEntry {
+                i: IZ as u8,
+                k: IVX as u8,
+                g: dt * t[2][0],
+            },
+            GEntry {
+                i: IZ as u8,
+                k: IVY as u8,
+                g: dt * t[2][1],
+            },
+            GEntry {
+                i: IPSI as u8,
+                k: IB as u8,
+                g: -self.imu_dt_accum_s,
+            },
+        ];
+        let c = &self.cfg;
+        let yaw_q = if self.imu_dt_accum_s > 0.0 {
+            c.yaw_noise_rad * c.yaw_noise_rad
+        } else {
+            0.3
+        };
+        let q = [
+            c.position_noise_m * c.position_noise_m * dt,
+            c.position_noise_m * c.position_noise_m * dt,
+            c.height_noise_m * c.height_noise_m * dt,
+            yaw_q * dt,
+            c.accel_noise_m_s2 * c.accel_noise_m_s2 * dt,
+            c.lateral_accel_noise_m_s2 * c.lateral_accel_noise_m_s2 * dt,
+            c.yaw_bias_noise_rad_s * c.yaw_bias_noise_rad_s * dt,
+        ];
+        self.ekf.propagate(&g, &q);
+        self.yaw_accum_rad = 0.0;
+        self.imu_dt_accum_s = 0.0;
+    }
+
+    fn update(&mut self, m: &Meas, health: &mut Health) -> (u32, u32) {
+        let x0 = self.ekf.x;
+        let (s, c) = libm::sincosf(x0[IPSI]);
+        let tilt = self.tilt_rotation();
+        let r = compose(c, s, &tilt);
+        // World velocity for the per-LED measurement-time offsets.
+        let vb = [x0[IVX], x0[IVY], 0.0];
+        let vw = [
+            r[0][0] * vb[0] + r[0][1] * vb[1],
+            r[1][0] * vb[0] + r[1][1] * vb[1],
+            r[2][0] * vb[0] + r[2][1] * vb[1],
+        ];
+        let mut shift = [[0.0f32; 3]; MAX_LEDS];
+        for (sh, dt) in shift.iter_mut().zip(self.cfg.led_time_offset_s.iter()) {
+            *sh = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
+        }
+        let mut ch = [[None; MAX_LEDS]; PD_COUNT];
+        eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &r, &shift, &mut ch);
+        let (mut used, mut gated) = (0u32, 0u32);
+        for j in 0..PD_COUNT {
+            for i in 0..self.pre.n_leds {
+                let w = m.w[j][i];
+                if w <= 0.0 {
+                    continue;
+                }
+                let Some(cj) = ch[j][i] else { continue };
+                let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
+                let x = &self.ekf.x;
+                let dx = [
+                    x[IX] - x0[IX],
+                    x[IY] - x0[IY],
+                    x[IZ] - x0[IZ],
+                    wrap(x[IPSI] - x0[IPSI]),
+                ];
+                let pred = cj.ln_v + h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3];
+                let nu = m.z[j][i] - pred;
+                let var = 1.0 / (w * w);
+                match self.ekf.update4(nu, &h, var, self.cfg.gate_nis) {
+                    Update::Used => used += 1,
+                    Update::Gated => {
+                        gated += 1;
+                        health.insert(Health::REJECT_GATE);
+                    }
+                    Update::Degenerate => health.insert(Health::REJECT_DEGENERATE),
+                }
+            }
+        }
+        self.ekf.x[IPSI] = wrap(self.ekf.x[IPSI]);
+        self.ekf.x[IZ] = self.ekf.x[IZ].min(-0.05);
+        self.stats.channels_used += used;
+        self.stats.channels_gated += gated;
+        (used, gated)
+    }
+
+    /// One optical frame: predict, update channel by channel, handle loss and recovery.
+    pub fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
+        self.stats.frames += 1;
+        let mut health = Health::default();
+        if !self.imu_seen {
+            health.insert(Health::NO_IMU);
+        }
+        let dt = match self.last_opt_us {
+            None => 0.0,
+            Some(t0) if f.t_us <= t0 => {
+                health.insert(Health::TIME_BACKWARDS);
+                return self.estimate(f.t_us, health | self.last_health);
+            }
+            Some(t0) => (f.t_us - t0) as f32 * 1e-6,
+        };
+        self.last_opt_us = Some(f.t_us);
+        if dt > self.cfg.max_dt_s {
+            health.insert(Health::TIME_GAP);
+            self.initialised = false;
+        }
+        let m = self.measurements(f, &mut health);
+        let valid = m.w.iter().flatten().filter(|w| **w > 0.0).count();
+        if !self.initialised {
+            self.yaw_accum_rad = 0.0;
+            self.imu_dt_accum_s = 0.0;
+            if valid >= 5 && self.try_init(&m) {
+                self.fwd_accel_m_s2 = 0.0;
+            } else {
+                health.insert(Health::COASTING);
+            }
+        } else {
+            let vx_before = self.ekf.x[IVX];
+            self.predict(dt);
+            let (used, gated) = self.update(&m, &mut health);
+            if used == 0 {
+                health.insert(Health::COASTING);
+                self.unseen_s += dt;
+            } else {
+                self.unseen_s = 0.0;
+            }
+            if gated > 0 && 2 * gated as usize > valid {
+                self.bad_frames = self.bad_frames.saturating_add(1);
+            } else {
+                self.bad_frames = 0;
+            }
+            if dt > 0.0 {
+                let a = (self.ekf.x[IVX] - vx_before) / dt;
+                self.fwd_accel_m_s2 = 0.8 * self.fwd_accel_m_s2 + 0.2 * a.clamp(-3.0, 3.0);
+            }
+            if !self.ekf.finite()
+                || self.unseen_s > self.cfg.lost_timeout_s
+                || self.bad_frames >= self.cfg.reinit_gated_frames
+            {
+                // Lost: the next frame with enough channels re-initialises from a multi-start solve.
+                self.initialised = false;
+                self.bad_frames = 0;
+                self.unseen_s = 0.0;
+                if !self.ekf.finite() {
+                    self.ekf = Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0], DIAG0);
+                }
+            }
+        }
+        if self.initialised {
+            health.insert(Health::INITIALISED);
+        }
+        self.last_health = health;
+        self.estimate(f.t_us, health)
+    }
+
+    fn estimate(&self, t_us: u64, health: Health) -> Estimate {
+        let x = &self.ekf.x;
+        let p = &self.ekf.P;
+        let qt = self.tilt.tilt_quaternion();
+        // Half-angle of the yaw without a second sine: q = qz(yaw) ⊗ q_tilt.
+        let (s, c) = libm::sincosf(0.5 * x[IPSI]);
+        let q = [
+            c * qt[0] - s * qt[3],
+            c * qt[1] - s * qt[2],
+            c * qt[2] + s * qt[1],
+            c * qt[3] + s * qt[0],
+        ];
+        let mut cov = [0.0f32; 9];
+        for a in 0..3 {
+            for b in 0..3 {
+                cov[3 * a + b] = p[a][b];
+            }
+        }
+        Estimate {
+            t_us,
+            position_m: [x[IX], x[IY], x[IZ]],
+            velocity_body_m_s: [x[IVX], x[IVY]],
+            q_wxyz: q,
+            position_cov_m2: cov,
+            yaw_var_rad2: p[IPSI][IPSI],
+            health,
+        }
+    }
+}

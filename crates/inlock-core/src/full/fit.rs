@@ -1,0 +1,671 @@
+//! Calibration of the physical model by nonlinear least squares (Levenberg–Marquardt) on the log
+//! amplitudes of a calibration run under the reference — the same run the paper's curve fit
+//! uses. Host path: f64, allocation-free (the normal equations are fixed-size), so it also runs
+//! `no_std`.
+//!
+//! Parameters: per LED `ln gamma, sigma, n_x, n_y`; PD B and C body positions `(x, y)` (A is the
+//! body origin by definition); relative responsivity `ln g` of B and C; optionally one additive
+//! offset per channel. The LED positions on the beacon are taken as given. Residuals are
+//! weighted by a noise model `var(ln V) = noise_rel² + (noise_abs / V)²`, itself re-estimated
+//! from the residuals between passes; outliers beyond `outlier_sigma` are dropped from the
+//! second pass on.
+
+use super::config::ModelCalibration;
+use super::model::{ModelParams, axis_from_xy, ln_amplitude, rotate, rotation};
+use crate::types::{MAX_LEDS, PD_COUNT};
+
+/// One calibration sample: the reference pose at an optical frame and its amplitudes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelSample {
+    /// Reference position of PD A in the world frame, m.
+    pub position_m: [f32; 3],
+    /// Reference orientation body → world, `[w, x, y, z]`.
+    pub q_wxyz: [f32; 4],
+    /// Measured amplitudes `[pd][led]`, V.
+    pub amplitude_v: [[f32; MAX_LEDS]; PD_COUNT],
+}
+
+/// What the fit may adjust and how it treats the data.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitOptions {
+    /// Fit one additive offset per channel.
+    pub fit_offsets: bool,
+    /// Fit the body positions of PDs B and C.
+    pub fit_pd_positions: bool,
+    /// Fit the relative responsivity of PDs B and C.
+    pub fit_pd_gains: bool,
+    /// Levenberg–Marquardt iterations per pass.
+    pub max_iterations: u32,
+    /// Amplitudes at or above this are saturated and skipped, V.
+    pub saturation_v: f32,
+    /// Amplitudes at or below this are skipped, V.
+    pub min_amplitude_v: f32,
+    /// Channels whose normalised residual exceeds this are outliers (from the second pass on).
+    pub outlier_sigma: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            fit_offsets: true,
+            fit_pd_positions: true,
+            fit_pd_gains: true,
+            max_iterations: 40,
+            saturation_v: 3.25,
+            min_amplitude_v: 0.01,
+            outlier_sigma: 5.0,
+        }
+    }
+}
+
+/// Why a model fit failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelFitError {
+    /// Fewer usable channel samples than twice the parameter count.
+    NotEnoughSamples {
+        /// Usable channel samples found.
+        found: u32,
+        /// Needed.
+        needed: u32,
+    },
+    /// The normal equations were singular (the run does not excite every parameter).
+    Singular,
+    /// The fit produced non-finite or unphysical parameters.
+    Diverged,
+}
+
+impl core::fmt::Display for ModelFitError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ModelFitError::NotEnoughSamples { found, needed } => write!(
+                f,
+                "not enough usable channel samples: {found} found, {needed} needed"
+            ),
+            ModelFitError::Singular => write!(
+                f,
+                "normal equations singular: the calibration run does not excite every model parameter"
+            ),
+            ModelFitError::Diverged => write!(
+                f,
+                "model fit diverged (non-finite or unphysical parameters)"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ModelFitError {}
+
+const NP: usize = 4 * MAX_LEDS + 4 + 2 + MAX_LEDS * PD_COUNT;
+
+#[derive(Clone, Copy)]
+struct Layout {
+    n: usize,
+    active: [bool; NP],
+}
+
+impl Layout {
+    fn led(i: usize) -> usize {
+        4 * i
+    }
+    fn pd_pos(j: usize) -> Option<usize> {
+        // B -> 12, 13; C -> 14, 15
+        if j == 0 {
+            None
+        } else {
+            Some(4 * MAX_LEDS + 2 * (j - 1))
+        }
+    }
+    fn pd_gain(j: usize) -> Option<usize> {
+        if j == 0 {
+            None
+        } else {
+            Some(4 * MAX_LEDS + 4 + (j - 1))
+        }
+    }
+    fn offset(j: usize, i: usize) -> usize {
+        4 * MAX_LEDS + 6 + j * MAX_LEDS + i
+    }
+}
+
+fn pack(p: &ModelParams) -> [f64; NP] {
+    let mut v = [0.0f64; NP];
+    for i in 0..MAX_LEDS {
+        let l = &p.leds[i];
+        v[Layout::led(i)] = libm::log(f64::from(l.gamma_v_m2.max(1e-9)));
+        v[Layout::led(i) + 1] = f64::from(l.sigma_rad);
+        v[Layout::led(i) + 2] = f64::from(l.axis_xy[0]);
+        v[Layout::led(i) + 3] = f64::from(l.axis_xy[1]);
+    }
+    for j in 1..PD_COUNT {
+        if let Some(k) = Layout::pd_pos(j) {
+            v[k] = f64::from(p.pd_body_m[j][0]);
+            v[k + 1] = f64::from(p.pd_body_m[j][1]);
+        }
+        if let Some(k) = Layout::pd_gain(j) {
+            v[k] = libm::log(f64::from(p.pd_gain[j].max(1e-9)) / f64::from(p.pd_gain[0].max(1e-9)));
+        }
+    }
+    for j in 0..PD_COUNT {
+        for i in 0..MAX_LEDS {
+            v[Layout::offset(j, i)] = f64::from(p.offset_v[j][i]);
+        }
+    }
+    v
+}
+
+fn unpack(v: &[f64; NP], base: &ModelParams) -> ModelParams {
+    let mut p = *base;
+    for i in 0..MAX_LEDS {
+        p.leds[i].gamma_v_m2 = libm::exp(v[Layout::led(i)]) as f32;
+        p.leds[i].sigma_rad = v[Layout::led(i) + 1] as f32;
+        p.leds[i].axis_xy = [v[Layout::led(i) + 2] as f32, v[Layout::led(i) + 3] as f32];
+    }
+    p.pd_gain[0] = 1.0;
+    for j in 1..PD_COUNT {
+        if let Some(k) = Layout::pd_pos(j) {
+            p.pd_body_m[j][0] = v[k] as f32;
+            p.pd_body_m[j][1] = v[k + 1] as f32;
+        }
+        if let Some(k) = Layout::pd_gain(j) {
+            p.pd_gain[j] = libm::exp(v[k]) as f32;
+        }
+    }
+    for j in 0..PD_COUNT {
+        for i in 0..MAX_LEDS {
+            p.offset_v[j][i] = v[Layout::offset(j, i)] as f32;
+        }
+    }
+    p
+}
+
+/// Sample geometry precomputed in f64.
+struct Geo {
+    pos: [f64; 3],
+    r: [[f64; 3]; 3],
+    normal: [f64; 3],
+}
+
+fn geo(s: &ModelSample) -> Geo {
+    let q = [
+        f64::from(s.q_wxyz[0]),
+        f64::from(s.q_wxyz[1]),
+        f64::from(s.q_wxyz[2]),
+        f64::from(s.q_wxyz[3]),
+    ];
+    let n = libm::sqrt(q.iter().map(|v| v * v).sum::<f64>()).max(1e-12);
+    let r = rotation([q[0] / n, q[1] / n, q[2] / n, q[3] / n]);
+    Geo {
+        pos: [
+            f64::from(s.position_m[0]),
+            f64::from(s.position_m[1]),
+            f64::from(s.position_m[2]),
+        ],
+        normal: [r[0][2], r[1][2], r[2][2]],
+        r,
+    }
+}
+
+/// Predicted amplitude (with offset) of channel (j, i) for parameter vector `v`.
+fn predict(v: &[f64; NP], base: &ModelParams, g: &Geo, j: usize, i: usize) -> Option<f64> {
+    let b = match Layout::pd_pos(j) {
+        Some(k) => [v[k], v[k + 1], f64::from(base.pd_body_m[j][2])],
+        None => [
+            f64::from(base.pd_body_m[0][0]),
+            f64::from(base.pd_body_m[0][1]),
+            f64::from(base.pd_body_m[0][2]),
+        ],
+    };
+    let lever = rotate(&g.r, b);
+    let pd = [
+        g.pos[0] + lever[0],
+        g.pos[1] + lever[1],
+        g.pos[2] + lever[2],
+    ];
+    let led = &base.leds[i];
+    let lp = [
+        f64::from(led.position_m[0]),
+        f64::from(led.position_m[1]),
+        f64::from(led.position_m[2]),
+    ];
+    let k0 = Layout::led(i);
+    let axis = axis_from_xy(v[k0 + 2], v[k0 + 3]);
+    let sigma = v[k0 + 1];
+    if !(sigma > 1e-3) {
+        return None;
+    }
+    let k = 0.5 / (sigma * sigma);
+    let ln_gain = v[k0] + Layout::pd_gain(j).map_or(0.0, |kk| v[kk]);
+    let l = ln_amplitude(lp, axis, ln_gain, k, pd, g.normal)?;
+    Some(libm::exp(l) + v[Layout::offset(j, i)])
+}
+
+fn relevant(lay: &Layout, j: usize, i: usize, out: &mut [usize; 8]) -> usize {
+    let mut n = 0;
+    let mut push = |k: usize, n: &mut usize| {
+        if lay.active[k] {
+            out[*n] = k;
+            *n += 1;
+        }
+    };
+    for d in 0..4 {
+        push(Layout::led(i) + d, &mut n);
+    }
+    if let Some(k) = Layout::pd_pos(j) {
+        push(k, &mut n);
+        push(k + 1, &mut n);
+    }
+    if let Some(k) = Layout::pd_gain(j) {
+        push(k, &mut n);
+    }
+    push(Layout::offset(j, i), &mut n);
+    n
+}
+
+struct Pass {
+    cost: f64,
+    used: u32,
+    rejected: u32,
+}
+
+struct Noise {
+    rel2: f64,
+    abs2: f64,
+    cutoff: f64,
+}
+
+impl Noise {
+    fn weight(&self, vm: f64) -> f64 {
+        1.0 / libm::sqrt(self.rel2 + self.abs2 / (vm * vm))
+    }
+}
+
+fn usable(vm: f32, o: &FitOptions) -> bool {
+    vm.is_finite() && vm > o.min_amplitude_v && vm < o.saturation_v
+}
+
+/// Weighted residual `w (ln V_meas - ln V_pred)` or `None` when unusable / outlier.
+fn residual(
+    v: &[f64; NP],
+    base: &ModelParams,
+    g: &Geo,
+    vm: f64,
+    j: usize,
+    i: usize,
+    noise: &Noise,
+) -> Option<f64> {
+    let pv = predict(v, base, g, j, i)?;
+    if !(pv > 1e-9) {
+        return None;
+    }
+    let r = noise.weight(vm) * (libm::log(vm) - libm::log(pv));
+    if r.is_finite() { Some(r) } else { None }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn accumulate(
+    v: &[f64; NP],
+    base: &ModelParams,
+    lay: &Layout,
+    samples: &[ModelSample],
+    o: &FitOptions,
+    noise: &Noise,
+    jtj: Option<(&mut [[f64; NP]; NP], &mut [f64; NP])>,
+) -> Pass {
+    let mut pass = Pass {
+        cost: 0.0,
+        used: 0,
+        rejected: 0,
+    };
+    let mut normal = jtj;
+    for s in samples {
+        let g = geo(s);
+        for j in 0..PD_COUNT {
+            for i in 0..lay.n {
+                let vm = s.amplitude_v[j][i];
+                if !usable(vm, o) {
+                    pass.rejected += 1;
+                    continue;
+                }
+                let vm = f64::from(vm);
+                let Some(r) = residual(v, base, &g, vm, j, i, noise) else {
+                    pass.rejected += 1;
+                    continue;
+                };
+                if r.abs() > noise.cutoff {
+                    pass.rejected += 1;
+                    continue;
+                }
+                pass.cost += r * r;
+                pass.used += 1;
+                if let Some((a, b)) = normal.as_mut() {
+                    let mut idx = [0usize; 8];
+                    let n = relevant(lay, j, i, &mut idx);
+                    let mut jac = [0.0f64; 8];
+                    for t in 0..n {
+                        let k = idx[t];
+                        let h = 1e-6 * (1.0 + v[k].abs());
+                        let mut vp = *v;
+                        vp[k] += h;
+                        let mut vn = *v;
+                        vn[k] -= h;
+                        let rp = residual(&vp, base, &g, vm, j, i, noise).unwrap_or(r);
+                        let rn = residual(&vn, base, &g, vm, j, i, noise).unwrap_or(r);
+                        jac[t] = (rp - rn) / (2.0 * h);
+                    }
+                    for t in 0..n {
+                        b[idx[t]] += jac[t] * r;
+                        for u in 0..n {
+                            a[idx[t]][idx[u]] += jac[t] * jac[u];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    pass
+}
+
+fn chol_solve(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
+    let mut l = [[0.0f64; NP]; NP];
+    for i in 0..NP {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i][i] = libm::sqrt(s);
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0f64; NP];
+    for i in 0..NP {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = [0.0f64; NP];
+    for i in (0..NP).rev() {
+        let mut s = y[i];
+        for k in (i + 1)..NP {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    Some(x)
+}
+
+/// One Levenberg–Marquardt pass to convergence. Returns the iterations run.
+fn lm(
+    v: &mut [f64; NP],
+    base: &ModelParams,
+    lay: &Layout,
+    samples: &[ModelSample],
+    o: &FitOptions,
+    noise: &Noise,
+) -> Result<u32, ModelFitError> {
+    let mut lambda = 1e-3;
+    let mut a = [[0.0f64; NP]; NP];
+    let mut b = [0.0f64; NP];
+    let mut cur = accumulate(v, base, lay, samples, o, noise, Some((&mut a, &mut b)));
+    let mut it = 0;
+    while it < o.max_iterations {
+        it += 1;
+        let mut aa = a;
+        let mut bb = [0.0f64; NP];
+        let mut any_singular = false;
+        for k in 0..NP {
+            if lay.active[k] {
+                if !(a[k][k] > 0.0) {
+                    any_singular = true;
+                }
+                aa[k][k] = a[k][k] * (1.0 + lambda) + 1e-12;
+                bb[k] = -b[k];
+            } else {
+                for t in 0..NP {
+                    aa[k][t] = 0.0;
+                    aa[t][k] = 0.0;
+                }
+                aa[k][k] = 1.0;
+            }
+        }
+        if any_singular {
+            return Err(ModelFitError::Singular);
+        }
+        let Some(step) = chol_solve(&aa, &bb) else {
+            return Err(ModelFitError::Singular);
+        };
+        let mut trial = *v;
+        for k in 0..NP {
+            trial[k] += step[k];
+        }
+        let t = accumulate(&trial, base, lay, samples, o, noise, None);
+        // Compare on the same sample set size: a step that loses channels is not an improvement.
+        if t.used >= cur.used && t.cost < cur.cost {
+            let rel = (cur.cost - t.cost) / cur.cost.max(1e-30);
+            *v = trial;
+            lambda = (lambda * 0.3).max(1e-9);
+            a = [[0.0; NP]; NP];
+            b = [0.0; NP];
+            cur = accumulate(v, base, lay, samples, o, noise, Some((&mut a, &mut b)));
+            if rel < 1e-10 {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e10 {
+                break;
+            }
+        }
+    }
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(it)
+    } else {
+        Err(ModelFitError::Diverged)
+    }
+}
+
+/// Re-estimates `var(ln V) = rel² + abs² / V²` from the unweighted residuals (linear least
+/// squares in `1 / V²`).
+fn estimate_noise(
+    v: &[f64; NP],
+    base: &ModelParams,
+    n: usize,
+    samples: &[ModelSample],
+    o: &FitOptions,
+    cutoff_sigma: f64,
+    prior: (f64, f64),
+) -> (f64, f64) {
+    let unit = Noise {
+        rel2: 1.0,
+        abs2: 0.0,
+        cutoff: f64::INFINITY,
+    };
+    let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+    for s in samples {
+        let g = geo(s);
+        for j in 0..PD_COUNT {
+            for i in 0..n {
+                let vm = s.amplitude_v[j][i];
+                if !usable(vm, o) {
+                    continue;
+                }
+                let vm = f64::from(vm);
+                let Some(r) = residual(v, base, &g, vm, j, i, &unit) else {
+                    continue;
+                };
+                let x = 1.0 / (vm * vm);
+                // Weighted least squares: var(r²) ∝ (E r²)², so weight by the prior variance⁻².
+                let e = prior.0 + prior.1 * x;
+                if r * r > cutoff_sigma * cutoff_sigma * e {
+                    continue;
+                }
+                let wt = 1.0 / (e * e);
+                let y = r * r;
+                s1 += wt;
+                sx += wt * x;
+                sxx += wt * x * x;
+                sy += wt * y;
+                sxy += wt * x * y;
+            }
+        }
+    }
+    let det = s1 * sxx - sx * sx;
+    let (mut a, mut b) = if det.abs() > 1e-30 {
+        ((sy * sxx - sx * sxy) / det, (s1 * sxy - sx * sy) / det)
+    } else {
+        (sy / s1.max(1.0), 0.0)
+    };
+    if b < 0.0 {
+        b = 0.0;
+        a = sy / s1.max(1.0);
+    }
+    if a < 0.0 {
+        a = 0.0;
+        b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    }
+    (a.max(1e-10), b.max(0.0))
+}
+
+/// Fits the physical model to calibration samples, starting from `init` (the nominal geometry).
+pub fn fit_model(
+    samples: &[ModelSample],
+    init: &ModelParams,
+    o: &FitOptions,
+) -> Result<ModelCalibration, ModelFitError> {
+    let n = init.leds_used();
+    let mut lay = Layout {
+        n,
+        active: [false; NP],
+    };
+    for i in 0..n {
+        for d in 0..4 {
+            lay.active[Layout::led(i) + d] = true;
+        }
+        if o.fit_offsets {
+            for j in 0..PD_COUNT {
+                lay.active[Layout::offset(j, i)] = true;
+            }
+        }
+    }
+    for j in 1..PD_COUNT {
+        if o.fit_pd_positions {
+            if let Some(k) = Layout::pd_pos(j) {
+                lay.active[k] = true;
+                lay.active[k + 1] = true;
+            }
+        }
+        if o.fit_pd_gains {
+            if let Some(k) = Layout::pd_gain(j) {
+                lay.active[k] = true;
+            }
+        }
+    }
+    let np = lay.active.iter().filter(|a| **a).count() as u32;
+    let usable_count = samples
+        .iter()
+        .map(|s| {
+            (0..PD_COUNT)
+                .map(|j| (0..n).filter(|&i| usable(s.amplitude_v[j][i], o)).count() as u32)
+                .sum::<u32>()
+        })
+        .sum::<u32>();
+    if usable_count < 2 * np + 10 {
+        return Err(ModelFitError::NotEnoughSamples {
+            found: usable_count,
+            needed: 2 * np + 10,
+        });
+    }
+    let mut v = pack(init);
+    let mut noise = Noise {
+        rel2: 0.01 * 0.01,
+        abs2: 0.003 * 0.003,
+        cutoff: f64::INFINITY,
+    };
+    let mut iterations = lm(&mut v, init, &lay, samples, o, &noise)?;
+    for _ in 0..2 {
+        // Iteratively reweighted; gross outliers (occlusions during calibration) are cut at
+        // `outlier_sigma` of the current noise model.
+        let mut nm = (noise.rel2, noise.abs2);
+        for _ in 0..4 {
+            nm = estimate_noise(&v, init, n, samples, o, 2.0 * o.outlier_sigma, nm);
+        }
+        let (rel2, abs2) = nm;
+        noise = Noise {
+            rel2,
+            abs2,
+            cutoff: o.outlier_sigma,
+        };
+        iterations += lm(&mut v, init, &lay, samples, o, &noise)?;
+    }
+    let params = unpack(&v, init);
+    if params
+        .leds
+        .iter()
+        .take(n)
+        .any(|l| !(l.sigma_rad > 0.0 && l.gamma_v_m2 > 0.0))
+    {
+        return Err(ModelFitError::Diverged);
+    }
+    // Residual report per channel, unweighted, inliers of the final pass.
+    let mut sum_ln = [[0.0f64; MAX_LEDS]; PD_COUNT];
+    let mut sum_v = [[0.0f64; MAX_LEDS]; PD_COUNT];
+    let mut cnt = [[0u32; MAX_LEDS]; PD_COUNT];
+    let mut used = 0u32;
+    let mut rejected = 0u32;
+    let unit = Noise {
+        rel2: 1.0,
+        abs2: 0.0,
+        cutoff: f64::INFINITY,
+    };
+    for s in samples {
+        let g = geo(s);
+        for j in 0..PD_COUNT {
+            for i in 0..n {
+                let vm = s.amplitude_v[j][i];
+                let ok = usable(vm, o);
+                let vm = f64::from(vm);
+                let wr = if ok {
+                    residual(&v, init, &g, vm, j, i, &noise)
+                } else {
+                    None
+                };
+                match (
+                    wr,
+                    residual(&v, init, &g, vm, j, i, &unit),
+                    predict(&v, init, &g, j, i),
+                ) {
+                    (Some(w), Some(r), Some(p)) if w.abs() <= noise.cutoff => {
+                        sum_ln[j][i] += r * r;
+                        sum_v[j][i] += (vm - p) * (vm - p);
+                        cnt[j][i] += 1;
+                        used += 1;
+                    }
+                    _ => rejected += 1,
+                }
+            }
+        }
+    }
+    let mut cal = ModelCalibration::nominal(params);
+    cal.noise_rel = libm::sqrt(noise.rel2) as f32;
+    cal.noise_abs_v = libm::sqrt(noise.abs2) as f32;
+    for j in 0..PD_COUNT {
+        for i in 0..n {
+            let c = f64::from(cnt[j][i].max(1));
+            cal.residual_rms_ln[j][i] = libm::sqrt(sum_ln[j][i] / c) as f32;
+            cal.residual_rms_v[j][i] = libm::sqrt(sum_v[j][i] / c) as f32;
+        }
+    }
+    cal.samples_used = used;
+    cal.samples_rejected = rejected;
+    cal.iterations = iterations;
+    Ok(cal)
+}

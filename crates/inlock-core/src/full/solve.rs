@@ -1,0 +1,295 @@
+//! Pose from one optical frame by Levenberg–Marquardt on the log amplitudes, from several
+//! starting points (multi-start), used to (re-)initialise the EKF. Roll and pitch come from the
+//! tilt filter; the unknowns are `x, y, z, yaw`.
+//!
+//! No half-plane is assumed: the photodiode triangle is not mirror-symmetric, so when all three
+//! photodiodes are used jointly the mirrored pose predicts different amplitudes and gets a
+//! larger residual. Starts on both sides of the beacon and at four headings let the solver
+//! find the right basin; the smallest residual wins.
+
+use super::model::{ChannelJac, LedPre, ModelParams, ln_amplitude_jac};
+use crate::types::{MAX_LEDS, PD_COUNT};
+
+/// Precomputed model constants of the estimator step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pre {
+    /// LEDs in use.
+    pub n_leds: usize,
+    /// LED constants.
+    pub leds: [LedPre; MAX_LEDS],
+    /// PD body positions, m.
+    pub pd_body_m: [[f32; 3]; PD_COUNT],
+    /// `ln g_j`.
+    pub ln_pd_gain: [f32; PD_COUNT],
+    /// Offsets, V.
+    pub offset_v: [[f32; MAX_LEDS]; PD_COUNT],
+}
+
+impl Pre {
+    /// Precomputes the model constants.
+    pub fn new(p: &ModelParams) -> Self {
+        let mut ln_pd_gain = [0.0; PD_COUNT];
+        for (o, g) in ln_pd_gain.iter_mut().zip(p.pd_gain.iter()) {
+            *o = if *g > 0.0 { libm::logf(*g) } else { 0.0 };
+        }
+        Pre {
+            n_leds: p.leds_used(),
+            leds: [
+                LedPre::new(&p.leds[0]),
+                LedPre::new(&p.leds[1]),
+                LedPre::new(&p.leds[2]),
+            ],
+            pd_body_m: p.pd_body_m,
+            ln_pd_gain,
+            offset_v: p.offset_v,
+        }
+    }
+}
+
+/// Measured log amplitudes and their weights (`1 / sigma`, zero when the channel is not used).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Meas {
+    /// `ln(V - o)` per channel `[pd][led]`.
+    pub z: [[f32; MAX_LEDS]; PD_COUNT],
+    /// `1 / sigma` of each channel; 0 = unused.
+    pub w: [[f32; MAX_LEDS]; PD_COUNT],
+}
+
+/// Body → world rotation `Rz(yaw) R_tilt` from `cos`, `sin` of the yaw and the tilt rotation.
+pub fn compose(c: f32, s: f32, t: &[[f32; 3]; 3]) -> [[f32; 3]; 3] {
+    let mut r = [[0.0; 3]; 3];
+    for k in 0..3 {
+        r[0][k] = c * t[0][k] - s * t[1][k];
+        r[1][k] = s * t[0][k] + c * t[1][k];
+        r[2][k] = t[2][k];
+    }
+    r
+}
+
+/// Evaluates every channel at `pos` with rotation `r`; `shift[i]` moves the PDs for LED i
+/// (measurement time offset times world velocity), m.
+pub fn eval_all(
+    pre: &Pre,
+    pos: [f32; 3],
+    r: &[[f32; 3]; 3],
+    shift: &[[f32; 3]; MAX_LEDS],
+    out: &mut [[Option<ChannelJac>; MAX_LEDS]; PD_COUNT],
+) {
+    let normal = [r[0][2], r[1][2], r[2][2]];
+    for j in 0..PD_COUNT {
+        let b = pre.pd_body_m[j];
+        let lever = [
+            r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
+            r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
+            r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
+        ];
+        for i in 0..MAX_LEDS {
+            out[j][i] = if i < pre.n_leds {
+                let pd = [
+                    pos[0] + lever[0] + shift[i][0],
+                    pos[1] + lever[1] + shift[i][1],
+                    pos[2] + lever[2] + shift[i][2],
+                ];
+                ln_amplitude_jac(&pre.leds[i], pre.ln_pd_gain[j], pd, normal, lever)
+            } else {
+                None
+            };
+        }
+    }
+}
+
+fn cost_and_normal(
+    pre: &Pre,
+    m: &Meas,
+    p: &[f32; 4],
+    tilt: &[[f32; 3]; 3],
+    want_normal: bool,
+    a: &mut [[f32; 4]; 4],
+    g: &mut [f32; 4],
+) -> Option<(f32, u32)> {
+    let (s, c) = libm::sincosf(p[3]);
+    let r = compose(c, s, tilt);
+    let mut ch = [[None; MAX_LEDS]; PD_COUNT];
+    eval_all(pre, [p[0], p[1], p[2]], &r, &[[0.0; 3]; MAX_LEDS], &mut ch);
+    let mut cost = 0.0f32;
+    let mut n = 0u32;
+    if want_normal {
+        *a = [[0.0; 4]; 4];
+        *g = [0.0; 4];
+    }
+    for j in 0..PD_COUNT {
+        for i in 0..pre.n_leds {
+            let w = m.w[j][i];
+            if w <= 0.0 {
+                continue;
+            }
+            let Some(cj) = ch[j][i] else {
+                // A used channel that the model says cannot see the LED: heavy penalty.
+                cost += 100.0;
+                n += 1;
+                continue;
+            };
+            let res = w * (m.z[j][i] - cj.ln_v);
+            cost += res * res;
+            n += 1;
+            if want_normal {
+                let row = [
+                    w * cj.d_pos[0],
+                    w * cj.d_pos[1],
+                    w * cj.d_pos[2],
+                    w * cj.d_yaw,
+                ];
+                for u in 0..4 {
+                    g[u] += row[u] * res;
+                    for v in 0..4 {
+                        a[u][v] += row[u] * row[v];
+                    }
+                }
+            }
+        }
+    }
+    if cost.is_finite() {
+        Some((cost, n))
+    } else {
+        None
+    }
+}
+
+/// Solves `a x = b` for symmetric positive-definite 4×4 `a` (Cholesky); `None` if not SPD.
+pub fn chol_solve4(a: &[[f32; 4]; 4], b: &[f32; 4]) -> Option<[f32; 4]> {
+    let mut l = [[0.0f32; 4]; 4];
+    for i in 0..4 {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i][i] = libm::sqrtf(s);
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0f32; 4];
+    for i in 0..4 {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = [0.0f32; 4];
+    for i in (0..4).rev() {
+        let mut s = y[i];
+        for k in (i + 1)..4 {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    if x.iter().all(|v| v.is_finite()) {
+        Some(x)
+    } else {
+        None
+    }
+}
+
+/// Wraps an angle to (-pi, pi].
+pub fn wrap(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    let mut a = a;
+    if !a.is_finite() {
+        return 0.0;
+    }
+    while a > PI {
+        a -= 2.0 * PI;
+    }
+    while a <= -PI {
+        a += 2.0 * PI;
+    }
+    a
+}
+
+/// Levenberg–Marquardt from one start. Returns `(x, y, z, yaw)`, the cost and the channel count.
+pub fn solve_from(
+    pre: &Pre,
+    m: &Meas,
+    tilt: &[[f32; 3]; 3],
+    start: [f32; 4],
+    iterations: u32,
+) -> Option<([f32; 4], f32, u32)> {
+    let mut p = start;
+    let mut a = [[0.0; 4]; 4];
+    let mut g = [0.0; 4];
+    let (mut cost, n) = cost_and_normal(pre, m, &p, tilt, true, &mut a, &mut g)?;
+    let mut lambda = 1e-3f32;
+    let mut dummy_a = [[0.0; 4]; 4];
+    let mut dummy_g = [0.0; 4];
+    for _ in 0..iterations {
+        let mut aa = a;
+        for k in 0..4 {
+            aa[k][k] += lambda * a[k][k] + 1e-9;
+        }
+        let Some(step) = chol_solve4(&aa, &g) else {
+            lambda *= 10.0;
+            continue;
+        };
+        let mut trial = [
+            p[0] + step[0],
+            p[1] + step[1],
+            p[2] + step[2],
+            wrap(p[3] + step[3]),
+        ];
+        // Stay below the beacon and within a plausible range (robot on the floor).
+        trial[2] = trial[2].clamp(-8.0, -0.2);
+        trial[0] = trial[0].clamp(-10.0, 10.0);
+        trial[1] = trial[1].clamp(-10.0, 10.0);
+        match cost_and_normal(pre, m, &trial, tilt, false, &mut dummy_a, &mut dummy_g) {
+            Some((c, _)) if c < cost => {
+                let _ = c;
+                let small = (step[0].abs() + step[1].abs() + step[2].abs() + step[3].abs()) < 1e-6;
+                p = trial;
+                lambda = (lambda * 0.3).max(1e-7);
+                let (c2, _) = cost_and_normal(pre, m, &p, tilt, true, &mut a, &mut g)?;
+                cost = c2;
+                if small {
+                    break;
+                }
+            }
+            _ => {
+                lambda *= 10.0;
+                if lambda > 1e6 {
+                    break;
+                }
+            }
+        }
+    }
+    Some((p, cost, n))
+}
+
+/// Multi-start solve: four headings × both sides of the beacon at 2 m depth. Returns the best
+/// `(x, y, z, yaw)` and its RMS normalised residual.
+pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4], f32)> {
+    use core::f32::consts::{FRAC_PI_2, PI};
+    let mut best: Option<([f32; 4], f32, u32)> = None;
+    for &yaw in &[0.0, FRAC_PI_2, PI, -FRAC_PI_2] {
+        for &y in &[0.5f32, -0.5] {
+            let start = [0.0, y, -2.0, yaw];
+            if let Some((p, c, n)) = solve_from(pre, m, tilt, start, 25) {
+                if best.as_ref().is_none_or(|b| c < b.1) {
+                    best = Some((p, c, n));
+                }
+            }
+        }
+    }
+    let (p, c, n) = best?;
+    // Four unknowns: need at least five channels for a residual that means anything.
+    if n < 5 {
+        return None;
+    }
+    let dof = (n - 4) as f32;
+    Some((p, libm::sqrtf(c / dof)))
+}

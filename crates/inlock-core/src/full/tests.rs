@@ -1,0 +1,740 @@
+//! Unit tests of full mode against a small self-contained twin built on the same eq. 1 (the
+//! project's digital twin, inlock-sim, is the end-to-end yardstick; these tests pin the maths).
+extern crate std;
+use std::vec::Vec;
+
+use super::fit::{FitOptions, ModelSample, fit_model};
+use super::model::{
+    LedPre, ModelParams, amplitudes, ln_amplitude, ln_amplitude_jac, rotate, rotation,
+};
+use super::solve::{Meas, Pre, multistart};
+use super::tilt::tilt_quaternion;
+use super::{FullConfig, FullEstimator, ModelCalibration};
+use crate::types::{ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let u1 = self.next().max(1e-300);
+        let u2 = self.next();
+        libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(2.0 * core::f64::consts::PI * u2)
+    }
+}
+
+fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// Pose at time t of a figure-eight (radius `r` m, period `per` s) at `height` m, with a small
+/// roll/pitch wobble (floor unevenness) and a gentle height ramp `ramp_m`.
+#[derive(Clone, Copy)]
+struct Traj {
+    cx: f64,
+    cy: f64,
+    r: f64,
+    per: f64,
+    height: f64,
+    tilt: f64,
+    ramp_m: f64,
+}
+
+struct TruePose {
+    p: [f64; 3],
+    q: [f64; 4],
+    yaw: f64,
+}
+
+impl Traj {
+    fn pos_xy(&self, t: f64) -> [f64; 2] {
+        let w = 2.0 * core::f64::consts::PI / self.per;
+        [
+            self.cx + self.r * libm::sin(w * t),
+            self.cy + 0.5 * self.r * libm::sin(2.0 * w * t),
+        ]
+    }
+    fn pose(&self, t: f64) -> TruePose {
+        let h = 1e-4;
+        let a = self.pos_xy(t - h);
+        let b = self.pos_xy(t + h);
+        let yaw = libm::atan2(b[1] - a[1], b[0] - a[0]);
+        let roll = self.tilt * libm::sin(1.3 * t);
+        let pitch = self.tilt * libm::cos(0.9 * t);
+        let xy = self.pos_xy(t);
+        let z = -self.height + self.ramp_m * libm::sin(0.2 * t);
+        let qz = [libm::cos(yaw / 2.0), 0.0, 0.0, libm::sin(yaw / 2.0)];
+        let qy = [libm::cos(pitch / 2.0), 0.0, libm::sin(pitch / 2.0), 0.0];
+        let qx = [libm::cos(roll / 2.0), libm::sin(roll / 2.0), 0.0, 0.0];
+        TruePose {
+            p: [xy[0], xy[1], z],
+            q: quat_mul(quat_mul(qz, qy), qx),
+            yaw,
+        }
+    }
+}
+
+fn conj(q: [f64; 4]) -> [f64; 4] {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+fn q32(q: [f64; 4]) -> [f32; 4] {
+    [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32]
+}
+
+/// Noisy IMU + optical inputs and the true poses at the optical frames.
+struct Run {
+    inputs: Vec<Input>,
+    truth: Vec<(u64, TruePose)>,
+}
+
+#[derive(Clone, Copy)]
+struct RunCfg {
+    seconds: f64,
+    optical_hz: f64,
+    noise_rel: f64,
+    noise_abs: f64,
+    gyro_bias_z: f64,
+    occlude: Option<(f64, f64, usize)>,
+    blackout: Option<(f64, f64)>,
+}
+
+fn simulate(truth_model: &ModelParams, tr: &Traj, rc: &RunCfg, seed: u64) -> Run {
+    let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let mut inputs = Vec::new();
+    let mut truth = Vec::new();
+    let imu_dt = 0.01;
+    let opt_dt = 1.0 / rc.optical_hz;
+    let mut t_imu = 0.0;
+    let mut t_opt = opt_dt;
+    let g = 9.80665;
+    while t_imu < rc.seconds || t_opt < rc.seconds {
+        if t_imu <= t_opt {
+            let h = 1e-3;
+            let q0 = tr.pose(t_imu - h).q;
+            let q1 = tr.pose(t_imu + h).q;
+            // body rate: q0* ⊗ q1 ≈ [1, ω h]
+            let dq = quat_mul(conj(q0), q1);
+            let mut w = [dq[1] / h, dq[2] / h, dq[3] / h];
+            let pm = tr.pose(t_imu - h).p;
+            let pc = tr.pose(t_imu).p;
+            let pp = tr.pose(t_imu + h).p;
+            let acc_w = [
+                (pp[0] - 2.0 * pc[0] + pm[0]) / (h * h),
+                (pp[1] - 2.0 * pc[1] + pm[1]) / (h * h),
+                (pp[2] - 2.0 * pc[2] + pm[2]) / (h * h) + g,
+            ];
+            let qc = tr.pose(t_imu).q;
+            let rt = rotation(conj(qc));
+            let mut a = rotate(&rt, acc_w);
+            w[2] += rc.gyro_bias_z;
+            for v in w.iter_mut() {
+                *v += 0.003 * rng.gauss();
+            }
+            for v in a.iter_mut() {
+                *v += 0.02 * rng.gauss();
+            }
+            inputs.push(Input::Imu(ImuSample {
+                t_us: (t_imu * 1e6) as u64,
+                gyro_rad_s: [w[0] as f32, w[1] as f32, w[2] as f32],
+                accel_m_s2: [a[0] as f32, a[1] as f32, a[2] as f32],
+            }));
+            t_imu += imu_dt;
+        } else {
+            let tp = tr.pose(t_opt);
+            let mut amp = amplitudes(
+                truth_model,
+                [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
+                q32(tp.q),
+            );
+            for (j, row) in amp.iter_mut().enumerate() {
+                for v in row.iter_mut().take(truth_model.leds_used()) {
+                    let n = f64::from(*v) * rc.noise_rel * rng.gauss() + rc.noise_abs * rng.gauss();
+                    *v = ((f64::from(*v) + n) as f32).clamp(0.0, 3.3);
+                    if let Some((t0, t1, pd)) = rc.occlude {
+                        if t_opt >= t0 && t_opt < t1 && j == pd {
+                            *v *= 0.3;
+                        }
+                    }
+                    if let Some((t0, t1)) = rc.blackout {
+                        if t_opt >= t0 && t_opt < t1 {
+                            *v = 0.0;
+                        }
+                    }
+                }
+            }
+            let t_us = (t_opt * 1e6) as u64;
+            inputs.push(Input::Optical(OpticalFrame {
+                t_us,
+                amplitude_v: amp,
+                led_count: truth_model.led_count,
+            }));
+            truth.push((t_us, tp));
+            t_opt += opt_dt;
+        }
+    }
+    Run { inputs, truth }
+}
+
+/// A "true" beacon that differs from the nominal one, so calibration has something to find.
+fn true_model(leds: u8) -> ModelParams {
+    let mut p = ModelParams::paper_default(leds);
+    p.leds[0].gamma_v_m2 = 14.2;
+    p.leds[1].gamma_v_m2 = 13.6;
+    p.leds[2].gamma_v_m2 = 12.5;
+    p.leds[0].sigma_rad = 0.31;
+    p.leds[1].sigma_rad = 0.29;
+    p.leds[0].axis_xy = [0.01, -0.005];
+    p.leds[1].axis_xy = [-0.31, 0.01];
+    p.pd_body_m[1] = [0.131, 0.002, 0.0];
+    p.pd_body_m[2] = [-0.001, 0.188, 0.0];
+    p.pd_gain = [1.0, 1.03, 0.98];
+    p.offset_v[0][0] = 0.004;
+    p
+}
+
+fn calibration_samples(truth: &ModelParams, seed: u64) -> Vec<ModelSample> {
+    // A lawnmower-like sweep: a slow large figure-eight at two heights gives the fit range.
+    let mut out = Vec::new();
+    for (k, h) in [1.6, 2.4].iter().enumerate() {
+        let tr = Traj {
+            cx: 0.0,
+            cy: 0.0,
+            r: 1.0,
+            per: 60.0,
+            height: *h,
+            tilt: 0.02,
+            ramp_m: 0.0,
+        };
+        let rc = RunCfg {
+            seconds: 60.0,
+            optical_hz: 33.0,
+            noise_rel: 0.01,
+            noise_abs: 0.002,
+            gyro_bias_z: 0.0,
+            occlude: None,
+            blackout: None,
+        };
+        let run = simulate(truth, &tr, &rc, seed + k as u64);
+        let mut it = run.truth.iter();
+        for inp in &run.inputs {
+            if let Input::Optical(f) = inp {
+                if let Some((_, tp)) = it.next() {
+                    out.push(ModelSample {
+                        position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
+                        q_wxyz: q32(tp.q),
+                        amplitude_v: f.amplitude_v,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn jacobian_matches_finite_differences() {
+    let params = ModelParams::paper_default(3);
+    let pre = Pre::new(&params);
+    let q = [0.99f64, 0.03, -0.02, 0.12];
+    let n = libm::sqrt(q.iter().map(|v| v * v).sum::<f64>());
+    let q = [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
+    for &(x, y, z, yaw) in &[
+        (0.3f64, -0.4f64, -2.0f64, 0.7f64),
+        (-0.8, 0.6, -1.5, -2.5),
+        (0.05, 0.02, -3.0, 3.0),
+    ] {
+        let qz = [libm::cos(yaw / 2.0), 0.0, 0.0, libm::sin(yaw / 2.0)];
+        let qq = quat_mul(qz, q);
+        let r = rotation(qq);
+        let normal = [r[0][2], r[1][2], r[2][2]];
+        for j in 0..PD_COUNT {
+            let b = [
+                f64::from(params.pd_body_m[j][0]),
+                f64::from(params.pd_body_m[j][1]),
+                0.0,
+            ];
+            let lever = rotate(&r, b);
+            for i in 0..3 {
+                let led: &LedPre = &pre.leds[i];
+                let pd = [x + lever[0], y + lever[1], z + lever[2]];
+                let f32v = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+                let jac = ln_amplitude_jac(led, 0.0, f32v(pd), f32v(normal), f32v(lever))
+                    .expect("visible");
+                let f = |pp: [f64; 3], yaw_d: f64| {
+                    let qz = [
+                        libm::cos((yaw + yaw_d) / 2.0),
+                        0.0,
+                        0.0,
+                        libm::sin((yaw + yaw_d) / 2.0),
+                    ];
+                    let r = rotation(quat_mul(qz, q));
+                    let lever = rotate(&r, b);
+                    let lp = [
+                        f64::from(led.position_m[0]),
+                        f64::from(led.position_m[1]),
+                        f64::from(led.position_m[2]),
+                    ];
+                    let ax = [
+                        f64::from(led.axis[0]),
+                        f64::from(led.axis[1]),
+                        f64::from(led.axis[2]),
+                    ];
+                    ln_amplitude(
+                        lp,
+                        ax,
+                        f64::from(led.ln_gamma),
+                        f64::from(led.k),
+                        [pp[0] + lever[0], pp[1] + lever[1], pp[2] + lever[2]],
+                        [r[0][2], r[1][2], r[2][2]],
+                    )
+                    .expect("visible")
+                };
+                let h = 1e-6;
+                let p0 = [x, y, z];
+                for a in 0..3 {
+                    let mut pp = p0;
+                    pp[a] += h;
+                    let mut pm = p0;
+                    pm[a] -= h;
+                    let fd = (f(pp, 0.0) - f(pm, 0.0)) / (2.0 * h);
+                    // f32 analytic gradient vs f64 central difference: 1e-3 relative plus 1e-3/m absolute.
+                    assert!(
+                        (f64::from(jac.d_pos[a]) - fd).abs() < 1e-3 * fd.abs() + 1e-3,
+                        "pd {j} led {i} axis {a}: {} vs {fd}",
+                        jac.d_pos[a]
+                    );
+                }
+                let fd = (f(p0, h) - f(p0, -h)) / (2.0 * h);
+                assert!(
+                    (f64::from(jac.d_yaw) - fd).abs() < 1e-3 * fd.abs() + 1e-3,
+                    "yaw pd {j} led {i}: {} vs {fd}",
+                    jac.d_yaw
+                );
+                assert!((f64::from(jac.ln_v) - f(p0, 0.0)).abs() < 1e-5);
+            }
+        }
+    }
+}
+
+#[test]
+fn tilt_quaternion_maps_up_to_z() {
+    for u in [[0.0f32, 0.0, 1.0], [0.1, -0.05, 0.99], [-0.2, 0.1, 0.97]] {
+        let n = libm::sqrtf(u.iter().map(|v| v * v).sum::<f32>());
+        let u = [u[0] / n, u[1] / n, u[2] / n];
+        let r = rotation(tilt_quaternion(u));
+        let z = rotate(&r, u);
+        assert!(
+            (z[0]).abs() < 1e-6 && (z[1]).abs() < 1e-6 && (z[2] - 1.0).abs() < 1e-6,
+            "{z:?}"
+        );
+    }
+}
+
+#[test]
+fn fit_recovers_the_true_beacon() {
+    let truth = true_model(2);
+    let samples = calibration_samples(&truth, 7);
+    let cal = fit_model(
+        &samples,
+        &ModelParams::paper_default(2),
+        &FitOptions::default(),
+    )
+    .expect("fit");
+    let p = cal.params;
+    // With 1 % / 2 mV noise over ~4000 frames the parameters are determined to well below these.
+    for i in 0..2 {
+        assert!(
+            (p.leds[i].gamma_v_m2 / truth.leds[i].gamma_v_m2 - 1.0).abs() < 0.01,
+            "gamma {i}: {}",
+            p.leds[i].gamma_v_m2
+        );
+        assert!(
+            (p.leds[i].sigma_rad - truth.leds[i].sigma_rad).abs() < 0.003,
+            "sigma {i}: {}",
+            p.leds[i].sigma_rad
+        );
+        for a in 0..2 {
+            assert!(
+                (p.leds[i].axis_xy[a] - truth.leds[i].axis_xy[a]).abs() < 0.003,
+                "axis {i}: {:?}",
+                p.leds[i].axis_xy
+            );
+        }
+    }
+    for j in 1..3 {
+        for a in 0..2 {
+            assert!(
+                (p.pd_body_m[j][a] - truth.pd_body_m[j][a]).abs() < 0.002,
+                "pd {j}: {:?}",
+                p.pd_body_m[j]
+            );
+        }
+        assert!(
+            (p.pd_gain[j] - truth.pd_gain[j]).abs() < 0.005,
+            "gain {j}: {}",
+            p.pd_gain[j]
+        );
+    }
+    // Noise model: the twin used 1 % and 2 mV.
+    assert!(
+        (cal.noise_rel - 0.01).abs() < 0.002,
+        "noise_rel {}",
+        cal.noise_rel
+    );
+    assert!(
+        (cal.noise_abs_v - 0.002).abs() < 0.001,
+        "noise_abs {}",
+        cal.noise_abs_v
+    );
+    // Residuals: LED1 is bright everywhere, so its log residual is the 1 % proportional noise
+    // (plus at most ~0.2 % from the 2 mV term); LED2 is tilted away and dim at the far edge, where
+    // 2 mV / V dominates, so its RMS is larger but bounded by the noise model at its smallest
+    // amplitudes (< 0.06 for V > 0.04 V).
+    for j in 0..PD_COUNT {
+        let r1 = cal.residual_rms_ln[j][0];
+        assert!(r1 > 0.009 && r1 < 0.0125, "LED1 residual pd {j}: {r1}");
+        let r2 = cal.residual_rms_ln[j][1];
+        assert!(r2 > r1 && r2 < 0.06, "LED2 residual pd {j}: {r2}");
+    }
+}
+
+struct Errors {
+    pos_rmse: f64,
+    yaw_rmse: f64,
+    z_rmse: f64,
+    max_pos: f64,
+    frames: usize,
+}
+
+fn run_estimator(cal: &ModelCalibration, cfg: &FullConfig, run: &Run, skip_s: f64) -> Errors {
+    let mut est = FullEstimator::new(cfg, cal);
+    let mut it = run.truth.iter();
+    let (mut sp, mut sy, mut sz, mut n, mut maxp) = (0.0, 0.0, 0.0, 0usize, 0.0f64);
+    for inp in &run.inputs {
+        if let Some(e) = est.push(inp) {
+            let (t_us, tp) = it.next().expect("truth per frame");
+            for v in e.position_m.iter().chain(e.q_wxyz.iter()) {
+                assert!(v.is_finite());
+            }
+            if (*t_us as f64) * 1e-6 < skip_s {
+                continue;
+            }
+            let q = e.q_wxyz;
+            let yaw = libm::atan2(
+                2.0 * f64::from(q[0] * q[3] + q[1] * q[2]),
+                1.0 - 2.0 * f64::from(q[2] * q[2] + q[3] * q[3]),
+            );
+            let mut dy = yaw - tp.yaw;
+            while dy > core::f64::consts::PI {
+                dy -= 2.0 * core::f64::consts::PI;
+            }
+            while dy < -core::f64::consts::PI {
+                dy += 2.0 * core::f64::consts::PI;
+            }
+            let dx = f64::from(e.position_m[0]) - tp.p[0];
+            let dyy = f64::from(e.position_m[1]) - tp.p[1];
+            let dz = f64::from(e.position_m[2]) - tp.p[2];
+            let d2 = dx * dx + dyy * dyy;
+            maxp = maxp.max(libm::sqrt(d2));
+            sp += d2;
+            sy += dy * dy;
+            sz += dz * dz;
+            n += 1;
+        }
+    }
+    let nf = n.max(1) as f64;
+    Errors {
+        pos_rmse: libm::sqrt(sp / nf),
+        yaw_rmse: libm::sqrt(sy / nf),
+        z_rmse: libm::sqrt(sz / nf),
+        max_pos: maxp,
+        frames: n,
+    }
+}
+
+fn default_run_cfg() -> RunCfg {
+    RunCfg {
+        seconds: 40.0,
+        optical_hz: 33.0,
+        noise_rel: 0.01,
+        noise_abs: 0.002,
+        gyro_bias_z: 0.01,
+        occlude: None,
+        blackout: None,
+    }
+}
+
+fn calibrated(leds: u8) -> ModelCalibration {
+    let truth = true_model(leds);
+    let samples = calibration_samples(&truth, 11);
+    fit_model(
+        &samples,
+        &ModelParams::paper_default(leds),
+        &FitOptions::default(),
+    )
+    .expect("fit")
+}
+
+#[test]
+fn tracks_a_figure_eight_with_height_ramp_and_tilt() {
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let tr = Traj {
+        cx: 0.3,
+        cy: -0.4,
+        r: 0.6,
+        per: 25.0,
+        height: 2.0,
+        tilt: 0.03,
+        ramp_m: 0.1,
+    };
+    let run = simulate(&truth, &tr, &default_run_cfg(), 3);
+    let e = run_estimator(&cal, &FullConfig::default(), &run, 3.0);
+    std::println!(
+        "pos {:.4} m, yaw {:.4} rad, z {:.4} m, max {:.3} m over {} frames",
+        e.pos_rmse,
+        e.yaw_rmse,
+        e.z_rmse,
+        e.max_pos,
+        e.frames
+    );
+    // Issue 8 goals on this simple twin: height 2 cm, heading 0.02 rad; position well under the
+    // paper's ~3 cm (y std) — 1.5 cm here.
+    assert!(e.pos_rmse < 0.015, "pos rmse {}", e.pos_rmse);
+    assert!(e.yaw_rmse < 0.02, "yaw rmse {}", e.yaw_rmse);
+    assert!(e.z_rmse < 0.02, "z rmse {}", e.z_rmse);
+}
+
+#[test]
+fn three_leds_improve_on_two() {
+    let tr = Traj {
+        cx: 0.0,
+        cy: 0.5,
+        r: 0.7,
+        per: 30.0,
+        height: 2.5,
+        tilt: 0.02,
+        ramp_m: 0.0,
+    };
+    let mut errs = [0.0f64; 2];
+    for (k, leds) in [2u8, 3].iter().enumerate() {
+        let cal = calibrated(*leds);
+        let truth = true_model(*leds);
+        for seed in 0..3 {
+            let run = simulate(&truth, &tr, &default_run_cfg(), 100 + seed);
+            errs[k] += run_estimator(&cal, &FullConfig::default(), &run, 3.0).pos_rmse / 3.0;
+        }
+    }
+    std::println!("2 LEDs {:.4} m, 3 LEDs {:.4} m", errs[0], errs[1]);
+    assert!(
+        errs[1] < errs[0],
+        "3 LEDs {} vs 2 LEDs {}",
+        errs[1],
+        errs[0]
+    );
+}
+
+#[test]
+fn mirror_sign_resolved_without_prior() {
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let pre = Pre::new(&cal.params);
+    let tilt = rotation([1.0f32, 0.0, 0.0, 0.0]);
+    let cfg = FullConfig::default();
+    for &(x, y, yaw) in &[
+        (0.2f32, 0.6f32, 0.3f32),
+        (0.2, -0.6, 0.3),
+        (-0.5, -0.4, 2.0),
+        (0.4, 0.35, -2.5),
+        (0.0, -0.9, 1.57),
+    ] {
+        let q = [libm::cosf(yaw / 2.0), 0.0, 0.0, libm::sinf(yaw / 2.0)];
+        let amp = amplitudes(&truth, [x, y, -2.0], q);
+        let mut m = Meas::default();
+        for j in 0..PD_COUNT {
+            for i in 0..2 {
+                m.z[j][i] = libm::logf(amp[j][i] - cal.params.offset_v[j][i]);
+                m.w[j][i] = 1.0 / 0.01;
+            }
+        }
+        let (p, rms) = multistart(&pre, &m, &tilt).expect("solution");
+        assert!(rms < cfg.init_max_rms);
+        // Noise-free input, calibrated (not exact) model: within 2 cm and 0.02 rad, right side.
+        assert!(
+            (p[0] - x).abs() < 0.02 && (p[1] - y).abs() < 0.02,
+            "({x}, {y}) -> {p:?}"
+        );
+        assert!(
+            (super::solve::wrap(p[3] - yaw)).abs() < 0.02,
+            "yaw {yaw} -> {}",
+            p[3]
+        );
+        assert!((p[2] + 2.0).abs() < 0.02);
+    }
+}
+
+#[test]
+fn occluded_photodiode_is_dropped_alone_and_blackout_recovers() {
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let tr = Traj {
+        cx: 0.0,
+        cy: -0.5,
+        r: 0.6,
+        per: 25.0,
+        height: 2.0,
+        tilt: 0.02,
+        ramp_m: 0.0,
+    };
+    let mut rc = default_run_cfg();
+    rc.occlude = Some((10.0, 14.0, 1));
+    rc.blackout = Some((20.0, 23.0));
+    let run = simulate(&truth, &tr, &rc, 5);
+    let mut est = FullEstimator::new(&FullConfig::default(), &cal);
+    let mut it = run.truth.iter();
+    let mut worst_after_recovery = 0.0f64;
+    let mut worst_during_occlusion = 0.0f64;
+    for inp in &run.inputs {
+        if let Some(e) = est.push(inp) {
+            let (t_us, tp) = it.next().expect("truth");
+            let t = *t_us as f64 * 1e-6;
+            let err = libm::hypot(
+                f64::from(e.position_m[0]) - tp.p[0],
+                f64::from(e.position_m[1]) - tp.p[1],
+            );
+            if (10.5..14.0).contains(&t) {
+                worst_during_occlusion = worst_during_occlusion.max(err);
+            }
+            if t > 24.0 {
+                worst_after_recovery = worst_after_recovery.max(err);
+            }
+        }
+    }
+    let st = est.stats();
+    std::println!("{st:?} occl {worst_during_occlusion:.3} after {worst_after_recovery:.3}");
+    assert!(
+        st.channels_gated > 150,
+        "occluded channels must be gated: {st:?}"
+    );
+    assert!(
+        st.inits >= 2,
+        "blackout must trigger a re-initialisation: {st:?}"
+    );
+    // With PD B's two channels gone the other four still fix the pose: within 5 cm.
+    assert!(worst_during_occlusion < 0.05, "{worst_during_occlusion}");
+    assert!(worst_after_recovery < 0.05, "{worst_after_recovery}");
+}
+
+#[test]
+fn frequency_division_at_100_hz_is_more_accurate() {
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let tr = Traj {
+        cx: 0.3,
+        cy: 0.4,
+        r: 0.6,
+        per: 25.0,
+        height: 2.0,
+        tilt: 0.02,
+        ramp_m: 0.0,
+    };
+    let (mut e33, mut e100) = (0.0, 0.0);
+    for seed in 0..3 {
+        let run = simulate(&truth, &tr, &default_run_cfg(), 40 + seed);
+        e33 += run_estimator(&cal, &FullConfig::default(), &run, 3.0).pos_rmse;
+        let mut rc = default_run_cfg();
+        rc.optical_hz = 100.0;
+        let run = simulate(&truth, &tr, &rc, 40 + seed);
+        e100 += run_estimator(&cal, &FullConfig::default(), &run, 3.0).pos_rmse;
+    }
+    std::println!("33 Hz {:.4} m, 100 Hz {:.4} m", e33 / 3.0, e100 / 3.0);
+    assert!(e100 < e33);
+}
+
+#[test]
+fn garbage_never_poisons_the_state() {
+    let cal = calibrated(2);
+    let mut est = FullEstimator::new(&FullConfig::default(), &cal);
+    let mut rng = Rng(99);
+    let vals = [f32::NAN, f32::INFINITY, -1.0, 0.0, 3.3, 1e-30, 1e30, 0.5];
+    for k in 0..3000u64 {
+        let pick = |rng: &mut Rng| vals[(rng.next() * vals.len() as f64) as usize % vals.len()];
+        if k % 3 == 0 {
+            let mut a = [[0.0f32; MAX_LEDS]; PD_COUNT];
+            for row in a.iter_mut() {
+                for v in row.iter_mut() {
+                    *v = if rng.next() < 0.5 {
+                        pick(&mut rng)
+                    } else {
+                        (rng.next() * 3.0) as f32
+                    };
+                }
+            }
+            let t = if rng.next() < 0.05 {
+                k * 100
+            } else {
+                k * 10_000
+            };
+            let e = est.push_optical(&OpticalFrame {
+                t_us: t,
+                amplitude_v: a,
+                led_count: if rng.next() < 0.5 { 2 } else { 3 },
+            });
+            for v in e
+                .position_m
+                .iter()
+                .chain(e.q_wxyz.iter())
+                .chain(e.position_cov_m2.iter())
+            {
+                assert!(v.is_finite(), "{e:?}");
+            }
+        } else {
+            let g = [pick(&mut rng), (rng.next() - 0.5) as f32, 0.0];
+            let a = [(rng.next() - 0.5) as f32, pick(&mut rng), 9.8];
+            let _ = est.push_imu(&ImuSample {
+                t_us: k * 10_000,
+                gyro_rad_s: g,
+                accel_m_s2: a,
+            });
+        }
+    }
+    assert!(est.state().iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn model_matches_core_eq1() {
+    use crate::model::{Beacon, Pose, Receiver, amplitudes as core_amplitudes};
+    let beacon = Beacon::paper_default();
+    let receiver = Receiver::paper_default();
+    let params = ModelParams::from_geometry(&beacon, &receiver);
+    for &(x, y, z, r, p, yw) in &[
+        (0.3f32, 0.9f32, -2.0f32, 0.02f32, -0.01f32, 0.5f32),
+        (-1.0, 0.2, -1.5, 0.0, 0.0, 3.0),
+        (0.1, -0.7, -3.0, -0.03, 0.02, -1.2),
+    ] {
+        let pose = Pose::from_rpy([x, y, z], r, p, yw);
+        let a = core_amplitudes(&beacon, &receiver, &pose);
+        let b = amplitudes(&params, pose.position_m, pose.q_wxyz);
+        for j in 0..PD_COUNT {
+            for i in 0..2 {
+                // Same eq. 1 evaluated by two implementations in f32: 1e-4 relative.
+                assert!(
+                    (a[j][i] - b[j][i]).abs() <= 1e-4 * a[j][i].abs() + 1e-7,
+                    "pd {j} led {i}: core {} full {}",
+                    a[j][i],
+                    b[j][i]
+                );
+            }
+        }
+    }
+}

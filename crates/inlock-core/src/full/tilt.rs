@@ -1,0 +1,135 @@
+//! Attitude for full mode: a complementary filter on the gravity direction (roll and pitch).
+//!
+//! The state is the world "up" axis expressed in the body frame, `u`. The gyroscope propagates it
+//! (`du/dt = u × ω` for a world-fixed vector seen from the rotating body); the accelerometer,
+//! with the robot's own acceleration (from the EKF velocity) removed, pulls it back with a
+//! proportional gain and an integral gyro-bias term (the Mahony form of the Valenti et al.
+//! accelerometer correction, MODEL.md §6 step 3, restricted to tilt). Yaw is not kept here: the
+//! full-mode EKF estimates it jointly with the position, so this filter hands it the yaw rate
+//! about world z, `u · (ω - b)`.
+
+/// Gravity, m/s².
+pub const G_M_S2: f32 = 9.806_65;
+
+/// Tilt filter state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltFilter {
+    up_body: [f32; 3],
+    bias_rad_s: [f32; 3],
+    initialised: bool,
+}
+
+impl Default for TiltFilter {
+    fn default() -> Self {
+        TiltFilter {
+            up_body: [0.0, 0.0, 1.0],
+            bias_rad_s: [0.0; 3],
+            initialised: false,
+        }
+    }
+}
+
+fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn normalise(v: [f32; 3]) -> Option<[f32; 3]> {
+    let n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if !(n2 > 1e-12) || !n2.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / libm::sqrtf(n2);
+    Some([v[0] * inv, v[1] * inv, v[2] * inv])
+}
+
+impl TiltFilter {
+    /// True once an accelerometer sample has set the initial tilt.
+    pub fn initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// World up in body coordinates (unit).
+    pub fn up_body(&self) -> [f32; 3] {
+        self.up_body
+    }
+
+    /// Estimated gyroscope bias, rad/s (x and y observable; z only through the EKF).
+    pub fn bias_rad_s(&self) -> [f32; 3] {
+        self.bias_rad_s
+    }
+
+    /// One IMU step: `gyro` rad/s and `accel` m/s² in the body frame, `kin_accel` the body's own
+    /// acceleration in the body frame (m/s²), `dt` s. Returns the yaw rate about world z, rad/s.
+    pub fn update(
+        &mut self,
+        gyro: [f32; 3],
+        accel: [f32; 3],
+        kin_accel: [f32; 3],
+        dt: f32,
+        kp: f32,
+        ki: f32,
+        accel_gate_m_s2: f32,
+    ) -> f32 {
+        let f = [
+            accel[0] - kin_accel[0],
+            accel[1] - kin_accel[1],
+            accel[2] - kin_accel[2],
+        ];
+        let f_norm = libm::sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+        let measured_up = if (f_norm - G_M_S2).abs() < accel_gate_m_s2 {
+            normalise(f)
+        } else {
+            None
+        };
+        if !self.initialised {
+            if let Some(m) = measured_up {
+                self.up_body = m;
+                self.initialised = true;
+            }
+            return 0.0;
+        }
+        let mut w = [
+            gyro[0] - self.bias_rad_s[0],
+            gyro[1] - self.bias_rad_s[1],
+            gyro[2] - self.bias_rad_s[2],
+        ];
+        let yaw_rate = self.up_body[0] * w[0] + self.up_body[1] * w[1] + self.up_body[2] * w[2];
+        if let Some(m) = measured_up {
+            // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
+            let e = cross(m, self.up_body);
+            for a in 0..3 {
+                w[a] += kp * e[a];
+                self.bias_rad_s[a] -= ki * e[a] * dt;
+                self.bias_rad_s[a] = self.bias_rad_s[a].clamp(-0.2, 0.2);
+            }
+        }
+        let du = cross(self.up_body, w);
+        let u = [
+            self.up_body[0] + du[0] * dt,
+            self.up_body[1] + du[1] * dt,
+            self.up_body[2] + du[2] * dt,
+        ];
+        if let Some(u) = normalise(u) {
+            self.up_body = u;
+        }
+        yaw_rate
+    }
+
+    /// The tilt-only rotation body → level frame, quaternion `[w, x, y, z]` with zero yaw twist:
+    /// the shortest rotation taking `u` onto world z.
+    pub fn tilt_quaternion(&self) -> [f32; 4] {
+        tilt_quaternion(self.up_body)
+    }
+}
+
+/// The shortest rotation (body → level) taking the body-frame up vector `u` onto `+z`.
+pub fn tilt_quaternion(u: [f32; 3]) -> [f32; 4] {
+    let uz = u[2].max(-0.999_999);
+    let w = libm::sqrtf(0.5 * (1.0 + uz));
+    let k = 1.0 / libm::sqrtf(2.0 * (1.0 + uz));
+    [w, u[1] * k, -u[0] * k, 0.0]
+}

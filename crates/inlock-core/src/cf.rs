@@ -1,0 +1,502 @@
+//! Quaternion complementary filter (MODEL.md §6): Valenti, Dryanovski and Xiao, "Keeping a Good
+//! Attitude", Sensors 2015, as in ROS imu_tools (`imu_complementary_filter`), plus the InLock
+//! optical heading correction of the paper's eqs. 43–48.
+//!
+//! Valenti keeps the "global w.r.t. local" quaternion `p`; this filter keeps its conjugate, the
+//! body → world quaternion `q = p*`, so every public value is body → world. The two forms are
+//! the same arithmetic: Valenti's `p ← p ⊗ dq` is `q ← dq* ⊗ q` here (a correction applied in
+//! the world frame), and `ṗ = -½ ω ⊗ p` is `q̇ = ½ q ⊗ ω`.
+//!
+//! Cost per IMU sample (no bias estimation, LERP branch): about 90 multiplications, three
+//! `sqrtf` and two divisions; no trigonometry (SLERP, taken only for corrections larger than
+//! `acos(slerp_threshold)`, calls `acosf`/`sinf`).
+
+use crate::config::ComplementaryConfig;
+use crate::quat;
+use crate::types::PD_COUNT;
+
+/// Why an attitude step could not be taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CfError {
+    /// The accelerometer vector has zero or non-finite norm (`AccelerometerNormZero`).
+    #[error("accelerometer norm is zero or not finite")]
+    AccelerometerNormZero,
+    /// The magnetometer's horizontal component is zero or not finite.
+    #[error("magnetometer has no usable horizontal component")]
+    MagnetometerDegenerate,
+    /// The photodiode geometry gives a singular heading system (eq. 44).
+    #[error("singular heading system (photodiodes collinear in the world x-y plane)")]
+    DegenerateGeometry,
+    /// A measurement was not finite.
+    #[error("non-finite measurement")]
+    NonFinite,
+}
+
+/// Which interpolation the identity blend used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blend {
+    /// Linear interpolation, then normalisation.
+    Lerp,
+    /// Spherical linear interpolation.
+    Slerp,
+}
+
+/// Blends a unit correction quaternion `dq` with the identity by `gain` (Valenti eq. 40–41 /
+/// imu_tools `scaleQuaternion`): LERP when `dq_w > threshold`, else SLERP. Returns the
+/// normalised result and the branch taken.
+pub fn blend_identity(dq: [f32; 4], gain: f32, threshold: f32) -> ([f32; 4], Blend) {
+    let (out, kind) = if dq[0] > threshold {
+        let one_minus = 1.0 - gain;
+        (
+            [
+                one_minus + gain * dq[0],
+                gain * dq[1],
+                gain * dq[2],
+                gain * dq[3],
+            ],
+            Blend::Lerp,
+        )
+    } else {
+        let angle = libm::acosf(dq[0].clamp(-1.0, 1.0));
+        let sa = libm::sinf(angle);
+        if sa.abs() < 1e-6 {
+            // dq is ±identity: nothing to interpolate.
+            return (
+                if dq[0] < 0.0 {
+                    [-1.0, 0.0, 0.0, 0.0]
+                } else {
+                    [1.0, 0.0, 0.0, 0.0]
+                },
+                Blend::Slerp,
+            );
+        }
+        let a = libm::sinf(angle * (1.0 - gain)) / sa;
+        let b = libm::sinf(angle * gain) / sa;
+        (
+            [a + b * dq[0], b * dq[1], b * dq[2], b * dq[3]],
+            Blend::Slerp,
+        )
+    };
+    (quat::normalize(out).unwrap_or([1.0, 0.0, 0.0, 0.0]), kind)
+}
+
+/// imu_tools' adaptive gain: full gain within 10 % of g, zero beyond 20 %, linear between.
+pub fn adaptive_gain(gain: f32, accel_norm_m_s2: f32, gravity_m_s2: f32) -> f32 {
+    let error = (accel_norm_m_s2 - gravity_m_s2).abs() / gravity_m_s2;
+    const E1: f32 = 0.1;
+    const E2: f32 = 0.2;
+    let factor = if error < E1 {
+        1.0
+    } else if error < E2 {
+        (E2 - error) / (E2 - E1)
+    } else {
+        0.0
+    };
+    factor * gain
+}
+
+/// Tilt quaternion (body → world, zero yaw) from a normalised accelerometer vector, eqs. 30–32
+/// with both of Valenti's branches (`a_z >= 0` and `a_z < 0`).
+fn tilt_from_unit_accel(a: [f32; 3]) -> [f32; 4] {
+    if a[2] >= 0.0 {
+        let w = libm::sqrtf(0.5 * (a[2] + 1.0));
+        let k = 0.5 / w;
+        // Valenti's p = [w, -a_y k, a_x k, 0]; q = p*.
+        [w, a[1] * k, -a[0] * k, 0.0]
+    } else {
+        let x = libm::sqrtf(0.5 * (1.0 - a[2]));
+        let k = 0.5 / x;
+        // Valenti's p = [-a_y k, x, 0, a_x k]; q = p*.
+        [-a[1] * k, -x, 0.0, -a[0] * k]
+    }
+}
+
+/// Yaw rotation (about world z) that turns the horizontal vector `(lx, ly)` onto +x, by
+/// half-angle formulas (Valenti eq. 35 for the magnetometer, conjugated for body → world).
+fn yaw_to_x(lx: f32, ly: f32) -> Option<[f32; 4]> {
+    // Rotation by -atan2(ly, lx): cosine lx/n, sine -ly/n.
+    quat::from_yaw_cs(lx, -ly)
+}
+
+fn normalize3(v: [f32; 3]) -> Option<([f32; 3], f32)> {
+    let n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if !(n2 > 1e-20 && n2.is_finite()) {
+        return None;
+    }
+    let n = libm::sqrtf(n2);
+    let inv = 1.0 / n;
+    Some(([v[0] * inv, v[1] * inv, v[2] * inv], n))
+}
+
+/// The complementary filter's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ComplementaryFilter {
+    /// Parameters.
+    pub cfg: ComplementaryConfig,
+    q: [f32; 4],
+    bias: [f32; 3],
+    prev_gyro: [f32; 3],
+    steady: bool,
+    initialised: bool,
+}
+
+// imu_tools' rest detector thresholds (complementary_filter.cpp).
+const K_ACCELERATION_THRESHOLD: f32 = 0.1;
+const K_ANGULAR_VELOCITY_THRESHOLD: f32 = 0.2;
+const K_DELTA_ANGULAR_VELOCITY_THRESHOLD: f32 = 0.01;
+
+impl ComplementaryFilter {
+    /// A filter at identity, not yet initialised.
+    pub fn new(cfg: ComplementaryConfig) -> Self {
+        ComplementaryFilter {
+            cfg,
+            q: [1.0, 0.0, 0.0, 0.0],
+            bias: [0.0; 3],
+            prev_gyro: [0.0; 3],
+            steady: false,
+            initialised: false,
+        }
+    }
+
+    /// Orientation body → world, `[w, x, y, z]`.
+    pub fn quaternion(&self) -> [f32; 4] {
+        self.q
+    }
+
+    /// Sets the orientation (normalised; ignored when not a valid quaternion).
+    pub fn set_quaternion(&mut self, q: [f32; 4]) {
+        if let Some(q) = quat::normalize(q) {
+            self.q = q;
+            self.initialised = true;
+        }
+    }
+
+    /// True after the first accelerometer initialisation.
+    pub fn is_initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// Current gyro bias estimate, rad/s.
+    pub fn gyro_bias(&self) -> [f32; 3] {
+        self.bias
+    }
+
+    /// True when the last sample was classified as rest by the bias estimator.
+    pub fn is_steady(&self) -> bool {
+        self.steady
+    }
+
+    /// Initialises the tilt from an accelerometer sample, keeping the current yaw (zero yaw on
+    /// the first call).
+    pub fn init_from_accel(&mut self, accel: [f32; 3]) -> Result<(), CfError> {
+        let (a, _) = normalize3(accel).ok_or(CfError::AccelerometerNormZero)?;
+        let tilt = tilt_from_unit_accel(a);
+        self.q = if self.initialised {
+            let (c, s) = quat::yaw_cs_raw(self.q);
+            let yaw = quat::from_yaw_cs(c, s).unwrap_or([1.0, 0.0, 0.0, 0.0]);
+            // The tilt quaternion has zero yaw in the ZYX sense only approximately; the heading
+            // correction removes what is left.
+            quat::normalize(quat::mul(yaw, tilt)).unwrap_or(tilt)
+        } else {
+            tilt
+        };
+        self.initialised = true;
+        Ok(())
+    }
+
+    /// Initialises from a stationary accelerometer and magnetometer sample in the
+    /// North-West-Up world frame (Valenti sec. 5; imu_tools `getMeasurement`).
+    pub fn init_from_accel_mag(&mut self, accel: [f32; 3], mag: [f32; 3]) -> Result<(), CfError> {
+        let (a, _) = normalize3(accel).ok_or(CfError::AccelerometerNormZero)?;
+        let tilt = tilt_from_unit_accel(a);
+        // Field in the intermediate (levelled, arbitrary-yaw) frame.
+        let l = quat::rotate(tilt, mag);
+        let yaw = yaw_to_x(l[0], l[1]).ok_or(CfError::MagnetometerDegenerate)?;
+        self.q = quat::normalize(quat::mul(yaw, tilt)).ok_or(CfError::MagnetometerDegenerate)?;
+        self.initialised = true;
+        Ok(())
+    }
+
+    fn update_bias(&mut self, gyro: [f32; 3], accel_norm: f32) {
+        let mut steady = (accel_norm - self.cfg.gravity_m_s2).abs() <= K_ACCELERATION_THRESHOLD;
+        for i in 0..3 {
+            steady &= (gyro[i] - self.prev_gyro[i]).abs() <= K_DELTA_ANGULAR_VELOCITY_THRESHOLD;
+            steady &= (gyro[i] - self.bias[i]).abs() <= K_ANGULAR_VELOCITY_THRESHOLD;
+        }
+        self.steady = steady;
+        if steady {
+            for i in 0..3 {
+                self.bias[i] += self.cfg.bias_alpha * (gyro[i] - self.bias[i]);
+            }
+        }
+        self.prev_gyro = gyro;
+    }
+
+    /// Gyro prediction (eqs. 36–37): `q ← normalise(q + ½ dt q ⊗ (0, ω - bias))`.
+    pub fn predict(&mut self, gyro_rad_s: [f32; 3], dt_s: f32) {
+        let h = 0.5 * dt_s;
+        let w = [
+            (gyro_rad_s[0] - self.bias[0]) * h,
+            (gyro_rad_s[1] - self.bias[1]) * h,
+            (gyro_rad_s[2] - self.bias[2]) * h,
+        ];
+        let [q0, q1, q2, q3] = self.q;
+        let p = [
+            q0 - q1 * w[0] - q2 * w[1] - q3 * w[2],
+            q1 + q0 * w[0] + q2 * w[2] - q3 * w[1],
+            q2 + q0 * w[1] - q1 * w[2] + q3 * w[0],
+            q3 + q0 * w[2] + q1 * w[1] - q2 * w[0],
+        ];
+        // |p| >= |q| = 1 for any finite ω, so normalisation cannot fail unless ω is not finite.
+        if let Some(p) = quat::normalize(p) {
+            self.q = p;
+        }
+    }
+
+    /// Accelerometer correction (eqs. 38–42) with the configured (or adaptive) gain.
+    pub fn correct_accel(&mut self, accel_m_s2: [f32; 3]) -> Result<(), CfError> {
+        let (a, norm) = normalize3(accel_m_s2).ok_or(CfError::AccelerometerNormZero)?;
+        let gain = if self.cfg.do_adaptive_gain {
+            adaptive_gain(self.cfg.gain_acc, norm, self.cfg.gravity_m_s2)
+        } else {
+            self.cfg.gain_acc
+        };
+        self.correct_accel_unit(a, gain);
+        Ok(())
+    }
+
+    fn correct_accel_unit(&mut self, a: [f32; 3], gain: f32) {
+        if !(gain > 0.0) {
+            return;
+        }
+        // Predicted gravity direction in the world frame.
+        let g = quat::rotate(self.q, a);
+        // Rotation taking g onto +z (Valenti's dq_acc, conjugated). g_z > -1 unless the
+        // prediction is upside down by exactly 180°, which the max() keeps finite.
+        let w = libm::sqrtf((0.5 * (g[2] + 1.0)).max(1e-12));
+        let k = 0.5 / w;
+        let dq = [w, g[1] * k, -g[0] * k, 0.0];
+        let (dq, _) = blend_identity(dq, gain, self.cfg.slerp_threshold);
+        if let Some(q) = quat::normalize(quat::mul(dq, self.q)) {
+            self.q = q;
+        }
+    }
+
+    /// One IMU step: bias estimation (optional), gyro prediction, accelerometer correction.
+    /// Initialises from the accelerometer on the first call.
+    pub fn update_imu(
+        &mut self,
+        gyro_rad_s: [f32; 3],
+        accel_m_s2: [f32; 3],
+        dt_s: f32,
+    ) -> Result<(), CfError> {
+        if !self.initialised {
+            return self.init_from_accel(accel_m_s2);
+        }
+        let (a, norm) = normalize3(accel_m_s2).ok_or(CfError::AccelerometerNormZero)?;
+        if self.cfg.do_bias_estimation {
+            self.update_bias(gyro_rad_s, norm);
+        }
+        self.predict(gyro_rad_s, dt_s);
+        let gain = if self.cfg.do_adaptive_gain {
+            adaptive_gain(self.cfg.gain_acc, norm, self.cfg.gravity_m_s2)
+        } else {
+            self.cfg.gain_acc
+        };
+        self.correct_accel_unit(a, gain);
+        Ok(())
+    }
+
+    /// Magnetometer correction (Valenti sec. 4.2; world North-West-Up): turns the horizontal
+    /// field toward +x with gain `gain_mag`.
+    pub fn correct_mag(&mut self, mag: [f32; 3]) -> Result<(), CfError> {
+        if !quat::all_finite(&mag) {
+            return Err(CfError::NonFinite);
+        }
+        let l = quat::rotate(self.q, mag);
+        let dq = yaw_to_x(l[0], l[1]).ok_or(CfError::MagnetometerDegenerate)?;
+        self.apply_yaw_correction(dq, self.cfg.gain_mag);
+        Ok(())
+    }
+
+    /// Full MARG step as in imu_tools: prediction, accelerometer and magnetometer corrections.
+    pub fn update_marg(
+        &mut self,
+        gyro_rad_s: [f32; 3],
+        accel_m_s2: [f32; 3],
+        mag: [f32; 3],
+        dt_s: f32,
+    ) -> Result<(), CfError> {
+        if !self.initialised {
+            return self.init_from_accel_mag(accel_m_s2, mag);
+        }
+        self.update_imu(gyro_rad_s, accel_m_s2, dt_s)?;
+        self.correct_mag(mag)
+    }
+
+    /// Applies a world-z correction `dq` (unit, only w and z non-zero) blended with identity by
+    /// `gain` (eqs. 47–48).
+    pub fn apply_yaw_correction(&mut self, dq: [f32; 4], gain: f32) {
+        if !(gain > 0.0) {
+            return;
+        }
+        let (dq, _) = blend_identity(dq, gain, self.cfg.slerp_threshold);
+        if let Some(q) = quat::normalize(quat::mul(dq, self.q)) {
+            self.q = q;
+        }
+    }
+
+    /// Heading correction from an external yaw measurement (rad, ZYX yaw of body → world):
+    /// the residual `δ = yaw_meas - yaw(q)` applied like eqs. 46–48 with `gain`. Used to emulate
+    /// the optical heading on inertial data sets.
+    pub fn correct_yaw_measurement(&mut self, yaw_meas_rad: f32, gain: f32) -> Result<(), CfError> {
+        if !yaw_meas_rad.is_finite() {
+            return Err(CfError::NonFinite);
+        }
+        let (c, s) = quat::yaw_cs_raw(self.q);
+        let (cm, sm) = (libm::cosf(yaw_meas_rad), libm::sinf(yaw_meas_rad));
+        // cos δ, sin δ of δ = yaw_meas - yaw_est (unnormalised: from_yaw_cs normalises).
+        let dq = quat::from_yaw_cs(cm * c + sm * s, sm * c - cm * s).ok_or(CfError::NonFinite)?;
+        self.apply_yaw_correction(dq, gain);
+        Ok(())
+    }
+
+    /// InLock optical heading correction (eqs. 43–48). `r` are the three ratio measurements,
+    /// `pd_body_m` the photodiode positions, `z_m` the (known, negative) height of photodiode A.
+    /// Rotates the photodiodes by the current (accelerometer-corrected) orientation, solves the
+    /// heading system with `r_j (z + z'_j)` for the residual yaw `δ` (cosine and sine, no
+    /// trigonometry), and applies `[cos(δ/2), 0, 0, sin(δ/2)]` with `gain`. Returns `(cos δ,
+    /// sin δ)` of the full residual.
+    pub fn correct_optical(
+        &mut self,
+        r: &[f32; PD_COUNT],
+        pd_body_m: &[[f32; 3]; PD_COUNT],
+        z_m: f32,
+        gain: f32,
+    ) -> Result<(f32, f32), CfError> {
+        let (c, s) = optical_yaw_residual(self.q, r, pd_body_m, z_m)?;
+        let dq = quat::from_yaw_cs(c, s).ok_or(CfError::DegenerateGeometry)?;
+        self.apply_yaw_correction(dq, gain);
+        Ok((c, s))
+    }
+}
+
+/// Residual yaw `(cos δ, sin δ)` of eq. 44–45 for orientation `q` (body → world): with
+/// `p'_j = R(q) p_j`, `r_j (z + z'_j) = x + cδ x'_j - sδ y'_j`; differences against photodiode
+/// A remove x, leaving a 2×2 linear system in `(cδ, sδ)`, whose solution is normalised.
+pub fn optical_yaw_residual(
+    q: [f32; 4],
+    r: &[f32; PD_COUNT],
+    pd_body_m: &[[f32; 3]; PD_COUNT],
+    z_m: f32,
+) -> Result<(f32, f32), CfError> {
+    if !(quat::all_finite(r) && z_m.is_finite()) {
+        return Err(CfError::NonFinite);
+    }
+    let p = [
+        quat::rotate(q, pd_body_m[0]),
+        quat::rotate(q, pd_body_m[1]),
+        quat::rotate(q, pd_body_m[2]),
+    ];
+    let m = [
+        r[0] * (z_m + p[0][2]),
+        r[1] * (z_m + p[1][2]),
+        r[2] * (z_m + p[2][2]),
+    ];
+    // Row k: c (x'_A - x'_k) - s (y'_A - y'_k) = m_A - m_k, k = B, C.
+    let (a11, a12, b1) = (p[0][0] - p[1][0], -(p[0][1] - p[1][1]), m[0] - m[1]);
+    let (a21, a22, b2) = (p[0][0] - p[2][0], -(p[0][1] - p[2][1]), m[0] - m[2]);
+    let det = a11 * a22 - a12 * a21;
+    let scale = (a11 * a11 + a12 * a12) * (a21 * a21 + a22 * a22);
+    if !(det * det > 1e-6 * scale) || !(scale > 0.0) {
+        return Err(CfError::DegenerateGeometry);
+    }
+    // Cramer; 1/det is a common positive or negative factor, normalisation only needs its sign.
+    let (c, s) = ((b1 * a22 - a12 * b2), (a11 * b2 - b1 * a21));
+    let (c, s) = if det < 0.0 { (-c, -s) } else { (c, s) };
+    if !(c * c + s * s > 0.0 && c.is_finite() && s.is_finite()) {
+        return Err(CfError::DegenerateGeometry);
+    }
+    Ok((c, s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close_up_to_sign(q: [f32; 4], e: [f32; 4], tol: f32) -> bool {
+        let d1 = (0..4).all(|i| (q[i] - e[i]).abs() <= tol);
+        let d2 = (0..4).all(|i| (q[i] + e[i]).abs() <= tol);
+        d1 || d2
+    }
+
+    #[test]
+    fn imu_tools_stationary_initialisation() {
+        // The stationary vectors of ROS imu_tools' tests (NWU world); expected body → world.
+        // Tolerance 0.05 per component as in issue 3 (the expected values are printed to two
+        // decimals).
+        let cases: [([f32; 3], [f32; 3], [f32; 4]); 4] = [
+            ([0.0, 0.0, 9.81], [5e-4, 0.0, -5e-4], [1.0, 0.0, 0.0, 0.0]),
+            ([0.0, 0.0, -9.81], [5e-4, 0.0, 5e-4], [0.0, 1.0, 0.0, 0.0]),
+            (
+                [0.12, 0.29, -9.83],
+                [6.363e-6, 1.0908e-5, 4.2723e-5],
+                [0.01, 0.86, 0.50, 0.012],
+            ),
+            (
+                [0.20, 0.55, 9.779],
+                [8.484e-6, 8.181e-6, -4.3329e-5],
+                [0.91, 0.03, -0.02, -0.41],
+            ),
+        ];
+        for (a, m, e) in cases {
+            let mut f = ComplementaryFilter::new(ComplementaryConfig::paper_default());
+            f.init_from_accel_mag(a, m).unwrap();
+            let q = f.quaternion();
+            assert!(
+                close_up_to_sign(q, e, 0.05),
+                "acc {a:?} mag {m:?}: got {q:?}, expected {e:?}"
+            );
+            // Also the stationary update path (imu_tools runs update() on the same sample).
+            let mut g = ComplementaryFilter::new(ComplementaryConfig::paper_default());
+            for _ in 0..50 {
+                g.update_marg([0.0; 3], a, m, 0.01).unwrap();
+            }
+            assert!(
+                close_up_to_sign(g.quaternion(), e, 0.05),
+                "update path {:?}",
+                g.quaternion()
+            );
+        }
+    }
+
+    #[test]
+    fn lerp_slerp_switch_at_threshold() {
+        let half = 0.6f32; // half-angle of the correction, rad
+        let dq = [libm::cosf(half), libm::sinf(half), 0.0, 0.0]; // w = 0.825
+        let gain = 0.3;
+        let (_, k_hi) = blend_identity(dq, gain, 0.83);
+        let (_, k_lo) = blend_identity(dq, gain, 0.82);
+        assert_eq!(k_hi, Blend::Slerp);
+        assert_eq!(k_lo, Blend::Lerp);
+        // SLERP gives exactly gain × angle; LERP is measurably different at this angle.
+        let (qs, _) = blend_identity(dq, gain, 0.99);
+        assert!((libm::atan2f(qs[1], qs[0]) - gain * half).abs() < 1e-5);
+        let (ql, _) = blend_identity(dq, gain, -1.0);
+        let lerp_angle = libm::atan2f(ql[1], ql[0]);
+        assert!((lerp_angle - gain * half).abs() > 1e-3, "{lerp_angle}");
+    }
+
+    #[test]
+    fn optical_residual_recovers_yaw_error_with_tilt() {
+        use crate::model::{Pose, Receiver, ratios};
+        let rx = Receiver::paper_default();
+        let truth = Pose::from_rpy([0.3, -0.6, -2.1], 0.05, -0.08, 1.3);
+        let r = ratios(&rx, &truth);
+        // Estimate with the same tilt but a yaw error of 0.25 rad.
+        let est = quat::mul(quat::from_yaw(-0.25), truth.q_wxyz);
+        let (c, s) = optical_yaw_residual(est, &r, &rx.pd_positions_m, -2.1).unwrap();
+        let d = libm::atan2f(s, c);
+        assert!((d - 0.25).abs() < 1e-4, "{d}");
+    }
+}

@@ -1,0 +1,119 @@
+//! The public estimator: one type for every mode, dispatching on `Config::mode` to the mode's
+//! implementation ([`PaperEstimator`] for `Mode::Paper`, [`FullEstimator`] for `Mode::Full`).
+//!
+//! Adding a mode: a variant of [`crate::config::Mode`], a type with `push_imu(&ImuSample) ->
+//! Health` and `push_optical(&OpticalFrame) -> Estimate`, and one arm per `match` below. No
+//! allocation: the enum is as large as the largest mode.
+
+use crate::calibration::Calibration;
+use crate::config::{Config, Mode};
+use crate::full::FullEstimator;
+use crate::paper::PaperEstimator;
+use crate::types::{Estimate, Health, ImuSample, Input, OpticalFrame};
+
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+enum Inner {
+    Paper(PaperEstimator),
+    Full(FullEstimator),
+}
+
+/// Why an estimator could not be built for the requested mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum EstimatorError {
+    /// `Mode::Full` needs the physical-model calibration (`Calibration::model`).
+    #[error("mode `full` needs a model calibration (`model` table in the calibration file)")]
+    MissingModelCalibration,
+}
+
+/// The InLock estimator (multi-rate: IMU samples and optical frames in arrival order).
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    inner: Inner,
+    last: Option<Estimate>,
+}
+
+impl Estimator {
+    /// A new estimator for `cfg.mode`; an error when the calibration lacks what the mode needs.
+    pub fn try_new(cfg: &Config, cal: &Calibration) -> Result<Self, EstimatorError> {
+        let inner = match cfg.mode {
+            Mode::Paper => Inner::Paper(PaperEstimator::new(cfg, cal)),
+            Mode::Full => {
+                let model = cal
+                    .model
+                    .as_ref()
+                    .ok_or(EstimatorError::MissingModelCalibration)?;
+                Inner::Full(FullEstimator::new(&cfg.full, model))
+            }
+        };
+        Ok(Estimator { inner, last: None })
+    }
+
+    /// A new estimator for `cfg.mode`. If `Mode::Full` is asked for without a model
+    /// calibration this falls back to paper mode (check [`Estimator::mode`], or use
+    /// [`Estimator::try_new`] to get the error instead).
+    pub fn new(cfg: &Config, cal: &Calibration) -> Self {
+        Self::try_new(cfg, cal).unwrap_or_else(|_| Estimator {
+            inner: Inner::Paper(PaperEstimator::new(cfg, cal)),
+            last: None,
+        })
+    }
+
+    /// The mode running.
+    pub fn mode(&self) -> Mode {
+        match &self.inner {
+            Inner::Paper(_) => Mode::Paper,
+            Inner::Full(_) => Mode::Full,
+        }
+    }
+
+    /// The paper-mode estimator, when that is the mode.
+    pub fn as_paper(&self) -> Option<&PaperEstimator> {
+        match &self.inner {
+            Inner::Paper(p) => Some(p),
+            Inner::Full(_) => None,
+        }
+    }
+
+    /// The full-mode estimator, when that is the mode.
+    pub fn as_full(&self) -> Option<&FullEstimator> {
+        match &self.inner {
+            Inner::Full(f) => Some(f),
+            Inner::Paper(_) => None,
+        }
+    }
+
+    /// Feeds one IMU sample; returns its flags (also carried into the next estimate).
+    pub fn push_imu(&mut self, s: &ImuSample) -> Health {
+        match &mut self.inner {
+            Inner::Paper(p) => p.push_imu(s),
+            Inner::Full(f) => f.push_imu(s),
+        }
+    }
+
+    /// Feeds one optical frame; returns the new estimate.
+    pub fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate {
+        let e = match &mut self.inner {
+            Inner::Paper(p) => p.push_optical(frame),
+            Inner::Full(f) => f.push_optical(frame),
+        };
+        self.last = Some(e);
+        e
+    }
+
+    /// Feeds one input; returns an estimate after optical frames.
+    pub fn push(&mut self, input: &Input) -> Option<Estimate> {
+        match input {
+            Input::Imu(s) => {
+                self.push_imu(s);
+                None
+            }
+            Input::Optical(f) => Some(self.push_optical(f)),
+        }
+    }
+
+    /// The last estimate produced, if any frame has been pushed.
+    pub fn last_estimate(&self) -> Option<&Estimate> {
+        self.last.as_ref()
+    }
+}

@@ -1,0 +1,306 @@
+//! Paper mode (MODEL.md §4–7 exactly): calibrated curves, complementary filter with the InLock
+//! heading correction, 4-state EKF, known constant height. This is the baseline every
+//! improvement is measured against, so it stays as the paper describes it.
+//!
+//! Data flow per optical frame: measurements (§4) → optical heading correction of the
+//! complementary filter (eqs. 43–48, applied at the frame's arrival to the filter propagated to
+//! the latest IMU sample; the first frame sets the yaw outright) → EKF prediction to the frame
+//! time with the filter's yaw (eq. 52) → six scalar updates. Before the EKF exists it is
+//! initialised from the closed-form solvers (§5).
+
+use crate::calibration::Calibration;
+use crate::cf::ComplementaryFilter;
+use crate::config::Config;
+use crate::ekf::{Ekf, Observation};
+use crate::measurement::{self, Measurements};
+use crate::quat;
+use crate::solver::{self, HeadingSystem};
+use crate::types::{Estimate, Health, ImuSample, OpticalFrame, PD_COUNT};
+
+/// The paper-mode estimator.
+#[derive(Debug, Clone)]
+pub struct PaperEstimator {
+    cfg: Config,
+    cal: Calibration,
+    /// `None` when the configured receiver is degenerate (collinear photodiodes): every frame
+    /// is then flagged and only the IMU runs.
+    heading_sys: Option<HeadingSystem>,
+    cf: ComplementaryFilter,
+    yaw_initialised: bool,
+    ekf: Option<Ekf>,
+    last_imu_t_us: Option<u64>,
+    last_optical_t_us: Option<u64>,
+    /// IMU flags since the last estimate (reported with the next one).
+    imu_health: Health,
+    last: Estimate,
+}
+
+const US_TO_S: f32 = 1e-6;
+
+impl PaperEstimator {
+    /// A new estimator. The configuration is expected to be valid ([`Config::validate`]);
+    /// invalid geometry does not panic but flags every frame `REJECT_DEGENERATE`.
+    pub fn new(cfg: &Config, cal: &Calibration) -> Self {
+        let z = -cfg.height_m;
+        PaperEstimator {
+            cfg: cfg.clone(),
+            cal: cal.clone(),
+            heading_sys: HeadingSystem::new(&cfg.receiver.pd_positions_m).ok(),
+            cf: ComplementaryFilter::new(cfg.cf),
+            yaw_initialised: false,
+            ekf: None,
+            last_imu_t_us: None,
+            last_optical_t_us: None,
+            imu_health: Health::NO_IMU,
+            last: Estimate {
+                t_us: 0,
+                position_m: [0.0, 0.0, z],
+                velocity_body_m_s: [0.0; 2],
+                q_wxyz: [1.0, 0.0, 0.0, 0.0],
+                position_cov_m2: [0.0; 9],
+                yaw_var_rad2: cfg.heading_var_rad2,
+                health: Health::NO_IMU,
+            },
+        }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The complementary filter (for inspection and tests).
+    pub fn complementary_filter(&self) -> &ComplementaryFilter {
+        &self.cf
+    }
+
+    /// The EKF, once initialised.
+    pub fn ekf(&self) -> Option<&Ekf> {
+        self.ekf.as_ref()
+    }
+
+    /// The last estimate produced.
+    pub fn last_estimate(&self) -> &Estimate {
+        &self.last
+    }
+
+    fn imu_ok(&self, s: &ImuSample) -> bool {
+        let g = &self.cfg.gates;
+        s.gyro_rad_s
+            .iter()
+            .all(|w| w.is_finite() && w.abs() <= g.gyro_max_rad_s)
+            && s.accel_m_s2
+                .iter()
+                .all(|a| a.is_finite() && a.abs() <= g.accel_max_m_s2)
+    }
+
+    /// One IMU sample: complementary-filter prediction and accelerometer correction. Returns the
+    /// flags of this sample (also carried into the next estimate).
+    pub fn push_imu(&mut self, s: &ImuSample) -> Health {
+        let mut h = Health::default();
+        if !self.imu_ok(s) {
+            h.insert(Health::IMU_REJECTED);
+            self.imu_health.insert(h);
+            return h;
+        }
+        match self.last_imu_t_us {
+            None => {
+                if self.cf.init_from_accel(s.accel_m_s2).is_err() {
+                    h.insert(Health::IMU_REJECTED);
+                } else {
+                    self.last_imu_t_us = Some(s.t_us);
+                    self.imu_health.remove(Health::NO_IMU);
+                }
+            }
+            Some(t0) if s.t_us < t0 => h.insert(Health::TIME_BACKWARDS),
+            Some(t0) => {
+                let dt = (s.t_us - t0) as f32 * US_TO_S;
+                if dt > self.cfg.gates.max_imu_dt_s {
+                    // Too long to integrate: restart the tilt from this sample, keep the yaw
+                    // (the next optical frame corrects it).
+                    h.insert(Health::TIME_GAP);
+                    if self.cf.init_from_accel(s.accel_m_s2).is_err() {
+                        h.insert(Health::IMU_REJECTED);
+                    }
+                } else if self.cf.update_imu(s.gyro_rad_s, s.accel_m_s2, dt).is_err() {
+                    h.insert(Health::IMU_REJECTED);
+                }
+                self.last_imu_t_us = Some(s.t_us);
+            }
+        }
+        self.imu_health.insert(h);
+        h
+    }
+
+    fn z_m(&self) -> f32 {
+        -self.cfg.height_m
+    }
+
+    /// Heading correction (eqs. 43–48); the first successful one sets the yaw outright.
+    fn correct_heading(&mut self, m: &Measurements, health: &mut Health) {
+        if !m.all_ratios() {
+            return;
+        }
+        let gain = if self.yaw_initialised {
+            self.cfg.cf.gain_optical
+        } else {
+            1.0
+        };
+        let z = self.z_m();
+        match self
+            .cf
+            .correct_optical(&m.r, &self.cfg.receiver.pd_positions_m, z, gain)
+        {
+            Ok(_) => {
+                if !self.cf.is_initialised() {
+                    // No IMU yet: the filter holds the optical yaw of a level receiver.
+                    self.cf.set_quaternion(self.cf.quaternion());
+                }
+                self.yaw_initialised = true;
+            }
+            Err(_) => health.insert(Health::REJECT_DEGENERATE),
+        }
+    }
+
+    /// Closed-form initialisation of the EKF (§5) with the filter's heading and known height.
+    fn init_ekf(&mut self, m: &Measurements, c: f32, s: f32, health: &mut Health) -> bool {
+        let z = self.z_m();
+        let pds = &self.cfg.receiver.pd_positions_m;
+        let x = match solver::solve_x(&m.r, &m.ratio_ok, pds, c, s, z) {
+            Ok(x) => x,
+            Err(_) => return false,
+        };
+        let y = match solver::solve_y(
+            &m.g,
+            &m.tan2_ok,
+            pds,
+            x,
+            c,
+            s,
+            z,
+            self.cfg.y_sign_prior as f32,
+        ) {
+            Ok(y) => y,
+            Err(solver::SolveError::NegativeDiscriminant) => {
+                health.insert(Health::REJECT_DEGENERATE);
+                return false;
+            }
+            Err(_) => return false,
+        };
+        self.ekf = Some(Ekf::new(x, y, &self.cfg.ekf));
+        true
+    }
+
+    /// One optical frame: heading correction, EKF prediction and update. Never panics; every
+    /// problem is a flag in the returned estimate.
+    pub fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
+        let mut health = Health::default();
+        health.insert(core::mem::take(&mut self.imu_health));
+        if self.last_imu_t_us.is_none() {
+            health.insert(Health::NO_IMU);
+            self.imu_health.insert(Health::NO_IMU);
+        }
+        // Time order.
+        let dt = match self.last_optical_t_us {
+            Some(t0) if f.t_us < t0 => {
+                health.insert(Health::TIME_BACKWARDS);
+                return self.emit(self.last.t_us, health | Health::COASTING);
+            }
+            Some(t0) => Some((f.t_us - t0) as f32 * US_TO_S),
+            None => None,
+        };
+        self.last_optical_t_us = Some(f.t_us);
+
+        let m = measurement::measure(f, &self.cal, &self.cfg.gates);
+        health.insert(m.health);
+        if self.heading_sys.is_none() {
+            health.insert(Health::REJECT_DEGENERATE);
+        }
+        if self.heading_sys.is_some() {
+            self.correct_heading(&m, &mut health);
+        }
+
+        let (c, s) = {
+            let (c, s) = quat::yaw_cs_raw(self.cf.quaternion());
+            let n2 = c * c + s * s;
+            if n2 > 1e-12 {
+                let k = 1.0 / libm::sqrtf(n2);
+                (c * k, s * k)
+            } else {
+                (1.0, 0.0)
+            }
+        };
+
+        if let (Some(dt), Some(_)) = (dt, self.ekf.as_ref())
+            && dt > self.cfg.gates.max_optical_gap_s
+        {
+            health.insert(Health::TIME_GAP);
+            self.ekf = None;
+        }
+
+        let mut used = false;
+        if self.yaw_initialised {
+            let obs = Observation::new(&self.cfg.receiver.pd_positions_m, c, s, self.z_m());
+            match self.ekf.as_mut() {
+                Some(ekf) => {
+                    ekf.predict(dt.unwrap_or(0.0), c, s, self.cfg.ekf.velocity_noise_m2_s3);
+                    let (applied, gated) =
+                        ekf.update(&obs, &m.r, &m.ratio_ok, &m.g, &m.tan2_ok, &self.cfg.ekf);
+                    if gated > 0 {
+                        health.insert(Health::REJECT_GATE);
+                    }
+                    used = applied > 0;
+                    if !ekf.is_healthy() {
+                        // Cannot happen with finite inputs and positive noise; if it ever does,
+                        // restart from the solvers rather than emit a poisoned state.
+                        health.insert(Health::REJECT_NON_FINITE);
+                        self.ekf = None;
+                        used = false;
+                    }
+                }
+                None => {
+                    used = self.init_ekf(&m, c, s, &mut health);
+                }
+            }
+        }
+        if !used {
+            health.insert(Health::COASTING);
+        }
+        self.emit(f.t_us, health)
+    }
+
+    fn emit(&mut self, t_us: u64, mut health: Health) -> Estimate {
+        let z = self.z_m();
+        let mut e = Estimate {
+            t_us,
+            position_m: [self.last.position_m[0], self.last.position_m[1], z],
+            velocity_body_m_s: [0.0; 2],
+            q_wxyz: self.cf.quaternion(),
+            position_cov_m2: [0.0; 9],
+            yaw_var_rad2: self.cfg.heading_var_rad2,
+            health,
+        };
+        if let Some(ekf) = &self.ekf {
+            health.insert(Health::INITIALISED);
+            e.health = health;
+            e.position_m = [ekf.x[0], ekf.x[2], z];
+            e.velocity_body_m_s = [ekf.x[1], ekf.x[3]];
+            e.position_cov_m2 = [
+                ekf.P[0][0],
+                ekf.P[0][2],
+                0.0, //
+                ekf.P[2][0],
+                ekf.P[2][2],
+                0.0, //
+                0.0,
+                0.0,
+                0.0,
+            ];
+        }
+        self.last = e;
+        e
+    }
+}
+
+/// Number of photodiodes (re-exported for users of this module).
+pub const PHOTODIODES: usize = PD_COUNT;

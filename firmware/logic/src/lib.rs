@@ -1,0 +1,20 @@
+//! The InLock firmware's application logic, free of register access so that it runs (and is
+//! tested) on the host exactly as on the Teensy:
+//!
+//! ```text
+//! cd firmware && cargo test --target x86_64-unknown-linux-gnu -p inlock-fw-logic
+//! ```
+//!
+//! The Teensy crate (`firmware/teensy`) owns the registers and implements the small traits of
+//! [`hw`]; everything that decides *what* to do with the samples lives here.
+#![cfg_attr(not(test), no_std)]
+
+pub mod app;
+pub mod divisors;
+pub mod envelope;
+pub mod health;
+pub mod hw;
+pub mod link;
+pub mod pins;
+pub mod ring;
+pub mod time;

@@ -1,0 +1,103 @@
+//! ADC0 reading the six demodulated channels of `inlock_fw_logic::pins::ANALOG`, 12-bit,
+//! single-ended, 0–3.3 V. K20 reference manual, chapter "Analog-to-Digital Converter (ADC)".
+//! Analog pins need no PORT set-up: their pin-mux reset state (MUX = 0) is the analog function.
+
+use inlock_fw_logic::pins::{ANALOG, ANALOG_CHANNELS};
+use mk20d7_pac as pac;
+
+const SCGC6_ADC0: u32 = 1 << 27;
+const SC1_COCO: u32 = 1 << 7;
+const SC3_CAL: u32 = 1 << 7;
+const SC3_CALF: u32 = 1 << 6;
+const SC3_AVGE: u32 = 1 << 2;
+/// CFG1 for conversions: ADIV = 1 (÷2), MODE = 1 (12-bit), ADICLK = 0 (bus): 18 MHz ADCK at a
+/// 36 MHz bus, the maximum for 12-bit with ADHSC = 0. Short sample time.
+const CFG1_RUN: u32 = (1 << 5) | (1 << 2);
+/// CFG1 for calibration: ADIV = 3 (÷8), ADICLK = 1 (bus ÷ 2): 2.25 MHz, under the 4 MHz the
+/// calibration wants.
+const CFG1_CAL: u32 = (3 << 5) | (1 << 2) | 1;
+/// CFG2: MUXSEL = 1 selects the `b` inputs (SE4b–SE7b, used by A0, A6, A7).
+const CFG2_MUXSEL_B: u32 = 1 << 4;
+
+/// Conversion-complete polls before a channel is given up (a 12-bit conversion takes ~2 µs).
+const POLLS: u32 = 2_000;
+
+/// The six-channel front end.
+#[derive(Debug)]
+pub struct Adc {
+    adc: pac::Adc0,
+    /// Conversions that timed out (reported as 0 counts).
+    pub timeouts: u32,
+    /// The self-calibration succeeded.
+    pub calibrated: bool,
+}
+
+impl Adc {
+    /// Clocks, calibrates and configures ADC0.
+    pub fn new(adc: pac::Adc0, sim: &pac::Sim) -> Self {
+        sim.scgc6()
+            .modify(|r, w| unsafe { w.bits(r.bits() | SCGC6_ADC0) });
+        adc.cfg1().write(|w| unsafe { w.bits(CFG1_CAL) });
+        adc.cfg2().write(|w| unsafe { w.bits(CFG2_MUXSEL_B) });
+        adc.sc2().write(|w| unsafe { w.bits(0) }); // software trigger, VREFH/VREFL
+        // Self-calibration with 32-sample averaging (AVGS = 3), then the plus/minus gains from
+        // the calibration results (reference manual, "Calibration function").
+        adc.sc3()
+            .write(|w| unsafe { w.bits(SC3_CAL | SC3_AVGE | 3) });
+        let mut done = false;
+        for _ in 0..2_000_000 {
+            if adc.sc3().read().bits() & SC3_CAL == 0 {
+                done = true;
+                break;
+            }
+        }
+        let calibrated = done && adc.sc3().read().bits() & SC3_CALF == 0;
+        if calibrated {
+            let plus = adc.clp0().read().bits()
+                + adc.clp1().read().bits()
+                + adc.clp2().read().bits()
+                + adc.clp3().read().bits()
+                + adc.clp4().read().bits()
+                + adc.clps().read().bits();
+            adc.pg().write(|w| unsafe { w.bits((plus / 2) | 0x8000) });
+            let minus = adc.clm0().read().bits()
+                + adc.clm1().read().bits()
+                + adc.clm2().read().bits()
+                + adc.clm3().read().bits()
+                + adc.clm4().read().bits()
+                + adc.clms().read().bits();
+            adc.mg().write(|w| unsafe { w.bits((minus / 2) | 0x8000) });
+        }
+        adc.sc3().write(|w| unsafe { w.bits(0) }); // single conversions, no hardware averaging
+        adc.cfg1().write(|w| unsafe { w.bits(CFG1_RUN) });
+        Adc {
+            adc,
+            timeouts: 0,
+            calibrated,
+        }
+    }
+
+    /// Converts the six channels in [`ANALOG`] order, raw counts 0..=4095.
+    pub fn sample(&mut self) -> [u16; ANALOG_CHANNELS] {
+        let mut out = [0u16; ANALOG_CHANNELS];
+        for (slot, pin) in out.iter_mut().zip(ANALOG.iter()) {
+            // Writing SC1A starts a conversion of the selected input (AIEN = 0, DIFF = 0).
+            self.adc
+                .sc1(0)
+                .write(|w| unsafe { w.bits(u32::from(pin.adc0_channel)) });
+            let mut ok = false;
+            for _ in 0..POLLS {
+                if self.adc.sc1(0).read().bits() & SC1_COCO != 0 {
+                    ok = true;
+                    break;
+                }
+            }
+            if ok {
+                *slot = (self.adc.r(0).read().bits() & 0x0FFF) as u16;
+            } else {
+                self.timeouts = self.timeouts.wrapping_add(1);
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,173 @@
+//! InLock firmware for the Teensy 3.2 (MK20DX256, Cortex-M4 at 72 MHz, no FPU).
+//!
+//! Start-up: flash configuration field and watchdog disable ([`startup`]), 72 MHz clock
+//! ([`clock`]), watchdog re-armed ([`watchdog`]), PIT clock and sample tick ([`pit`]), UART0 link
+//! ([`uart`]), ADC0 ([`adc`]), I2C0 + BNO055 ([`i2c`], [`imu`]). Then the application of
+//! `inlock_fw_logic::app` runs: the PIT0 interrupt samples the six channels into LED slots, the
+//! main loop turns slots and IMU samples into estimates and wire frames.
+#![no_std]
+#![no_main]
+
+mod adc;
+mod clock;
+mod i2c;
+mod imu;
+mod panic;
+mod pit;
+mod startup;
+mod uart;
+mod watchdog;
+
+use core::cell::RefCell;
+use core::sync::atomic::{AtomicU32, Ordering};
+use cortex_m::interrupt::Mutex;
+use cortex_m_rt::entry;
+use inlock_core::{Calibration, Config, ImuSample};
+use inlock_fw_logic::app::{App, SAMPLE_RATE_HZ, SlotSampler};
+use inlock_fw_logic::envelope::SlotResult;
+use inlock_fw_logic::hw::{Board, CoreFilter, ImuError, config_hash};
+use mk20d7_pac as pac;
+
+/// The sampler and its ADC, owned by the PIT0 interrupt once started.
+struct Sampling {
+    adc: adc::Adc,
+    sampler: SlotSampler,
+    samples: u64,
+}
+
+static SAMPLING: Mutex<RefCell<Option<Sampling>>> = Mutex::new(RefCell::new(None));
+/// Finished slots waiting for the main loop (two frames' worth).
+static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult, 4>>> =
+    Mutex::new(RefCell::new(heapless::Deque::new()));
+static SLOTS_DROPPED: AtomicU32 = AtomicU32::new(0);
+
+/// Sample period, µs (exact at the 36 MHz bus: 9000 ticks).
+const SAMPLE_PERIOD_US: u64 = 1_000_000 / SAMPLE_RATE_HZ as u64;
+
+// The PAC's vector table calls this symbol (mk20d7-pac has no `#[interrupt]` macro).
+#[unsafe(no_mangle)]
+#[allow(non_snake_case)]
+extern "C" fn PIT0() {
+    pit::ack_sample_tick();
+    cortex_m::interrupt::free(|cs| {
+        let mut s = SAMPLING.borrow(cs).borrow_mut();
+        let Some(s) = s.as_mut() else { return };
+        let raw = s.adc.sample();
+        s.samples += 1;
+        // Time of this sample on the main clock: both count the same bus clock from start.
+        if let Some(slot) = s.sampler.on_sample(raw, s.samples * SAMPLE_PERIOD_US) {
+            let mut q = SLOTS.borrow(cs).borrow_mut();
+            if q.is_full() {
+                q.pop_front();
+                SLOTS_DROPPED.fetch_add(1, Ordering::Relaxed);
+            }
+            let _ = q.push_back(slot);
+        }
+    });
+}
+
+struct Teensy {
+    clock: pit::Monotonic,
+    imu: imu::Imu,
+}
+
+impl Board for Teensy {
+    fn now_us(&mut self) -> u64 {
+        let t = self.clock.now_us();
+        panic::NOW_MS.store((t / 1000) as u32, Ordering::Relaxed);
+        t
+    }
+    fn take_slot(&mut self) -> Option<SlotResult> {
+        cortex_m::interrupt::free(|cs| SLOTS.borrow(cs).borrow_mut().pop_front())
+    }
+    fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError> {
+        self.imu.read(t_us)
+    }
+    fn slots_dropped(&mut self) -> u32 {
+        SLOTS_DROPPED.load(Ordering::Relaxed)
+    }
+    fn feed_watchdog(&mut self) {
+        watchdog::feed();
+    }
+}
+
+#[entry]
+fn main() -> ! {
+    let Some(p) = pac::Peripherals::take() else {
+        // Only reachable if `main` ran twice; reset rather than run without peripherals.
+        cortex_m::peripheral::SCB::sys_reset();
+    };
+    let clocks = clock::init(&p.mcg, &p.osc, &p.sim);
+    watchdog::arm(&p.wdog);
+    pit::init(&p.pit, &p.sim, clocks.bus_hz);
+
+    let Some(uart) = uart::init(
+        p.uart0,
+        &p.sim,
+        &p.portb,
+        clocks.core_hz,
+        inlock_wire::BAUD_RATE,
+    ) else {
+        // No usable baud divisor: nothing can be reported; let the watchdog retry the start.
+        loop {
+            cortex_m::asm::nop();
+        }
+    };
+    let adc = adc::Adc::new(p.adc0, &p.sim);
+    let i2c = i2c::I2c::new(p.i2c0, &p.sim, &p.portb, clocks.bus_hz, 400_000);
+    let imu = imu::Imu::new(i2c, pit::Delay::new(clocks.bus_hz));
+    watchdog::feed();
+
+    // The paper configuration and a calibration from the model (no measured one on the board
+    // yet); the host can replace the configuration with SetConfig.
+    let cfg = Config::paper_default();
+    let filter = match Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0) {
+        Ok(cal) => CoreFilter::new(&cfg, cal),
+        Err(_) => panic!("model calibration failed for the paper defaults"),
+    };
+    watchdog::feed();
+
+    let imu_ready = imu.ready();
+    let adc_calibrated = adc.calibrated;
+    cortex_m::interrupt::free(|cs| {
+        SAMPLING.borrow(cs).replace(Some(Sampling {
+            adc,
+            sampler: SlotSampler::new(),
+            samples: 0,
+        }));
+    });
+    // The sample tick and the main clock start together, so that slot times (sample count ×
+    // 250 µs) and IMU times (PIT1) share one time base.
+    let mut board = Teensy {
+        clock: pit::Monotonic::new(clocks.bus_hz),
+        imu,
+    };
+    pit::start_sampling(&p.pit);
+    // SAFETY: the handler only uses SAMPLING/SLOTS, both initialised above.
+    unsafe { cortex_m::peripheral::NVIC::unmask(pac::Interrupt::PIT0) };
+
+    let now = board.now_us();
+    let led_count = cfg.beacon.led_count().min(2) as u8;
+    let mut app = App::new(filter, uart, now, config_hash(&cfg), led_count);
+    app.log(
+        now,
+        inlock_wire::LogLevel::Info,
+        format_args!(
+            "core {} MHz (pll {}), adc cal {}, imu {}",
+            clocks.core_hz / 1_000_000,
+            clocks.pll,
+            adc_calibrated,
+            if imu_ready { "ok" } else { "missing" }
+        ),
+    );
+
+    let mut rx = [0u8; 64];
+    loop {
+        let n = app.link().sink_mut().read(&mut rx);
+        if n > 0 {
+            let now = board.now_us();
+            app.on_rx(&rx[..n], now);
+        }
+        app.poll(&mut board);
+    }
+}

@@ -46,6 +46,7 @@ pub struct FullEstimator {
     unseen_s: f32,
     bad_frames: u16,
     last_health: Health,
+    last: Estimate,
     stats: FullStats,
 }
 
@@ -71,6 +72,15 @@ impl FullEstimator {
             unseen_s: 0.0,
             bad_frames: 0,
             last_health: Health::default(),
+            last: Estimate {
+                t_us: 0,
+                position_m: [0.0, 0.0, -2.0],
+                velocity_body_m_s: [0.0; 2],
+                q_wxyz: [1.0, 0.0, 0.0, 0.0],
+                position_cov_m2: [0.0; 9],
+                yaw_var_rad2: 0.0,
+                health: Health::COASTING,
+            },
             stats: FullStats::default(),
         }
     }
@@ -431,7 +441,13 @@ impl FullEstimator {
             health.insert(Health::INITIALISED);
         }
         self.last_health = health;
-        self.estimate(f.t_us, health)
+        self.last = self.estimate(f.t_us, health);
+        self.last
+    }
+
+    /// The last estimate produced (an uninitialised one before the first frame).
+    pub fn last_estimate(&self) -> &Estimate {
+        &self.last
     }
 
     fn estimate(&self, t_us: u64, health: Health) -> Estimate {

@@ -1,0 +1,258 @@
+//! One simulated run in memory: the robot drives, the sensors sample, the reference records.
+//!
+//! Everything random comes from ChaCha8 streams seeded by the run's seed, one stream per
+//! subsystem (so changing, say, the IMU noise leaves the optical noise sequence unchanged), and
+//! every timestamp is a function of the scenario alone: the same scenario and seed give the same
+//! events, bit for bit.
+
+use inlock_core::{ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::robot::{Motion, TruePose};
+use crate::scenario::Scenario;
+use crate::sensors::{Geometry, Imu, OpticalChain, mocap_sample};
+
+/// A pose sample (true or reference), body → world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Time, µs on the device clock.
+    pub t_us: u64,
+    /// Position of the body origin (PD A), world frame, m.
+    pub position_m: [f64; 3],
+    /// Orientation body → world, `[w, x, y, z]`.
+    pub q_wxyz: [f64; 4],
+}
+
+impl Truth {
+    fn from_pose(t_us: u64, p: &TruePose) -> Truth {
+        Truth {
+            t_us,
+            position_m: p.position_m,
+            q_wxyz: p.q,
+        }
+    }
+
+    /// As inlock-core's f32 pose.
+    pub fn to_core_pose(&self) -> inlock_core::model::Pose {
+        inlock_core::model::Pose {
+            position_m: self.position_m.map(|v| v as f32),
+            q_wxyz: self.q_wxyz.map(|v| v as f32),
+        }
+    }
+
+    /// Heading (yaw), rad.
+    pub fn yaw_rad(&self) -> f64 {
+        crate::math::yaw(self.q_wxyz)
+    }
+}
+
+/// One device-side event, in emission order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// A BNO055 sample.
+    Imu(ImuSample),
+    /// An optical frame and the end time of each LED slot, µs.
+    Optical(OpticalFrame, [u64; 3]),
+    /// A motion-capture reference sample (host side, its own channel).
+    Reference(Truth),
+}
+
+/// The result of [`simulate`].
+#[derive(Debug, Clone)]
+pub struct SimOutput {
+    /// Device events and reference samples, in time order (IMU before optics at equal times).
+    pub events: Vec<Event>,
+    /// The exact pose at every reference time (no mocap noise), for tests and diagnostics.
+    pub truth: Vec<Truth>,
+    /// Occlusion events: (start s, end s, photodiode).
+    pub occlusions: Vec<(f64, f64, usize)>,
+    /// Amplitudes that reached the ADC's full scale.
+    pub saturated_amplitudes: u64,
+}
+
+impl SimOutput {
+    /// The estimator inputs in arrival order.
+    pub fn inputs(&self) -> Vec<Input> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Imu(s) => Some(Input::Imu(*s)),
+                Event::Optical(f, _) => Some(Input::Optical(*f)),
+                Event::Reference(_) => None,
+            })
+            .collect()
+    }
+
+    /// The reference samples (what a motion-capture system reports).
+    pub fn reference(&self) -> Vec<Truth> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Reference(t) => Some(*t),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+/// Stream numbers of the per-subsystem random generators.
+mod stream {
+    pub const PATH: u64 = 1;
+    pub const FLOOR: u64 = 2;
+    pub const OPTICS_SETUP: u64 = 3;
+    pub const OPTICS_NOISE: u64 = 4;
+    pub const IMU_SETUP: u64 = 5;
+    pub const IMU_NOISE: u64 = 6;
+    pub const MOCAP: u64 = 7;
+}
+
+fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+/// Runs `scenario` with `seed` for `scenario.duration_s`.
+pub fn simulate(sc: &Scenario, seed: u64) -> SimOutput {
+    let motion = Motion::new(
+        sc,
+        &mut rng(seed, stream::PATH),
+        &mut rng(seed, stream::FLOOR),
+    );
+    let geom = Geometry::new(sc);
+    let mut chain = OpticalChain::new(
+        &sc.optics,
+        sc.duration_s,
+        &mut rng(seed, stream::OPTICS_SETUP),
+    );
+    let mut optics_rng = rng(seed, stream::OPTICS_NOISE);
+    let mut imu = Imu::new(&sc.imu, &mut rng(seed, stream::IMU_SETUP));
+    let mut imu_rng = rng(seed, stream::IMU_NOISE);
+    let mut mocap_rng = rng(seed, stream::MOCAP);
+
+    let end_us = (sc.duration_s * 1e6).round() as u64;
+    let imu_period = (1e6 / sc.imu.rate_hz).round().max(1.0) as u64;
+    let opt_period = sc.optical_period_us();
+    let ref_period = (1e6 / sc.mocap.rate_hz).round().max(1.0) as u64;
+    let slot_us = (sc.optics.slot_ms * 1000.0).round() as u64;
+    let n_led = geom.led_count;
+
+    let mut events = Vec::new();
+    let mut truth = Vec::new();
+    let mut saturated = 0u64;
+    let (mut t_imu, mut t_opt, mut t_ref) = (0u64, opt_period, 0u64);
+    let mut last_imu_us: Option<u64> = None;
+    loop {
+        // Next event: smallest time; ties IMU, then optics, then reference.
+        let t = t_imu.min(t_opt).min(t_ref);
+        if t > end_us {
+            break;
+        }
+        let ts = t as f64 * 1e-6;
+        if t_imu == t {
+            let dt = last_imu_us.map_or(0.0, |p| (t - p) as f64 * 1e-6);
+            last_imu_us = Some(t);
+            let st = motion.state(ts);
+            let (g, a) = imu.sample(
+                motion.gyro_body(ts),
+                motion.specific_force_body(ts),
+                st.v,
+                dt,
+                &mut imu_rng,
+            );
+            events.push(Event::Imu(ImuSample {
+                t_us: t,
+                gyro_rad_s: g.map(|v| v as f32),
+                accel_m_s2: a.map(|v| v as f32),
+            }));
+            t_imu += imu_period;
+        } else if t_opt == t {
+            let mut amp = [[0.0f32; MAX_LEDS]; PD_COUNT];
+            let mut slot_end = [0u64; 3];
+            let full_scale = sc.optics.adc_full_scale_v;
+            chain.advance(opt_period as f64 * 1e-6, &mut optics_rng);
+            for i in 0..n_led {
+                // Multiplexed: LED i owns slot i of the frame; sampled at the slot's middle.
+                let (end, sample_us) = if sc.optics.multiplexing {
+                    let end = t - (n_led - 1 - i) as u64 * slot_us;
+                    (end, end as f64 - slot_us as f64 / 2.0)
+                } else {
+                    (t, t as f64)
+                };
+                slot_end[i] = end;
+                let st = sample_us * 1e-6;
+                let ideal = geom.amplitudes(&motion.pose(st));
+                for (j, row) in amp.iter_mut().enumerate() {
+                    let v = chain.measure(ideal[j][i], j, st, &mut optics_rng);
+                    if v >= full_scale {
+                        saturated += 1;
+                    }
+                    row[i] = v as f32;
+                }
+            }
+            events.push(Event::Optical(
+                OpticalFrame {
+                    t_us: t,
+                    amplitude_v: amp,
+                    led_count: n_led as u8,
+                },
+                slot_end,
+            ));
+            t_opt += opt_period;
+        } else {
+            let pose = motion.pose(ts);
+            truth.push(Truth::from_pose(t, &pose));
+            let m = mocap_sample(&sc.mocap, &pose, &mut mocap_rng);
+            events.push(Event::Reference(Truth::from_pose(t, &m)));
+            t_ref += ref_period;
+        }
+    }
+    SimOutput {
+        events,
+        truth,
+        occlusions: chain.occlusions().to_vec(),
+        saturated_amplitudes: saturated,
+    }
+}
+
+/// Interpolates a time-sorted pose series at `t_us` (linear in position, normalised linear in
+/// the quaternion); `None` outside the series or across a gap longer than `max_gap_us`.
+pub fn interpolate(series: &[Truth], t_us: u64, max_gap_us: u64) -> Option<Truth> {
+    let i = series.partition_point(|s| s.t_us < t_us);
+    if i < series.len() && series[i].t_us == t_us {
+        return Some(series[i]);
+    }
+    if i == 0 || i >= series.len() {
+        return None;
+    }
+    let (a, b) = (&series[i - 1], &series[i]);
+    if b.t_us - a.t_us > max_gap_us {
+        return None;
+    }
+    let u = (t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64;
+    let mut qb = b.q_wxyz;
+    if crate::math::dot(
+        [a.q_wxyz[1], a.q_wxyz[2], a.q_wxyz[3]],
+        [qb[1], qb[2], qb[3]],
+    ) + a.q_wxyz[0] * qb[0]
+        < 0.0
+    {
+        qb = qb.map(|v| -v);
+    }
+    let l = |p: f64, q: f64| p + u * (q - p);
+    Some(Truth {
+        t_us,
+        position_m: [
+            l(a.position_m[0], b.position_m[0]),
+            l(a.position_m[1], b.position_m[1]),
+            l(a.position_m[2], b.position_m[2]),
+        ],
+        q_wxyz: crate::math::qnorm([
+            l(a.q_wxyz[0], qb[0]),
+            l(a.q_wxyz[1], qb[1]),
+            l(a.q_wxyz[2], qb[2]),
+            l(a.q_wxyz[3], qb[3]),
+        ]),
+    })
+}

@@ -1,0 +1,746 @@
+//! Scenario files: everything the digital twin simulates, one TOML file per scenario, every
+//! parameter with its unit in the key name.
+//!
+//! Loading is three steps, so that errors can always name the file, the key and what was
+//! expected: parse the TOML into a value tree, apply `--set KEY=VALUE` overrides to that tree by
+//! dotted path, then deserialise (unknown keys are refused) and validate ranges.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read the scenario: {source}")]
+    Io {
+        /// The scenario file.
+        file: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("{file}: not valid TOML: {message}")]
+    Syntax {
+        /// The scenario file.
+        file: String,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A key has the wrong type, is unknown, is missing, or is out of range.
+    #[error("{file}: key `{key}`: expected {expected}")]
+    Invalid {
+        /// The scenario file.
+        file: String,
+        /// Dotted path of the offending key.
+        key: String,
+        /// What was expected there (and what was found, when known).
+        expected: String,
+    },
+    /// A `--set KEY=VALUE` override could not be applied.
+    #[error("{file}: override `{arg}`: {reason}")]
+    Override {
+        /// The scenario file.
+        file: String,
+        /// The override as given.
+        arg: String,
+        /// Why it was refused.
+        reason: String,
+    },
+}
+
+/// One LED of the beacon (MODEL.md §3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LedCfg {
+    /// Radiant gain `gamma_i` of eq. 1, V·m².
+    pub gamma_v_m2: f64,
+    /// Angular spread `sigma_i` of eq. 1, rad.
+    pub sigma_rad: f64,
+    /// Tilt `beta_i` of the LED axis from nadir, rad.
+    pub tilt_rad: f64,
+    /// Azimuth `alpha_i` of the tilt, rad (0 = toward +x, pi = toward -x).
+    pub azimuth_rad: f64,
+    /// Flicker frequency, Hz (documentation only: demodulation is not simulated at carrier level).
+    #[serde(default)]
+    pub frequency_hz: f64,
+    /// Extra position offset added to the separation layout, world frame, m.
+    #[serde(default)]
+    pub offset_m: [f64; 3],
+}
+
+/// The ceiling beacon, centred at the world origin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeaconCfg {
+    /// The LEDs (2 or 3), LED1 first.
+    pub leds: Vec<LedCfg>,
+    /// Spacing between consecutive LEDs along world x, m; the row is centred on the origin
+    /// (LED i, counted from 0, at x = ((n-1)/2 - i) · separation: LED1 at +x, as in
+    /// `inlock_core::model::Beacon::paper_default`). 0 = co-located (the estimators' assumption).
+    pub led_separation_m: f64,
+}
+
+/// The receiver board on the robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReceiverCfg {
+    /// Photodiode positions A, B, C in the body frame, m (A is the body origin).
+    pub pd_positions_m: [[f64; 3]; 3],
+    /// Nominal distance of the receiver plane below the beacon on a level floor, m.
+    pub height_m: f64,
+    /// Position of the body origin (PD A) relative to the robot's wheel-axle centre, robot
+    /// frame (forward, left), m.
+    #[serde(default)]
+    pub mount_offset_m: [f64; 2],
+}
+
+/// TurtleBot3 Burger kinematics (differential drive) and its path follower.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotCfg {
+    /// Maximum forward speed, m/s (Burger spec: 0.22).
+    pub max_speed_m_s: f64,
+    /// Maximum yaw rate, rad/s (Burger spec: 2.84).
+    pub max_yaw_rate_rad_s: f64,
+    /// Linear acceleration limit, m/s².
+    pub max_accel_m_s2: f64,
+    /// Yaw acceleration limit, rad/s².
+    pub max_yaw_accel_rad_s2: f64,
+    /// Commanded cruise speed along the path, m/s (paper: about 0.2).
+    pub cruise_speed_m_s: f64,
+    /// Pure-pursuit look-ahead distance, m.
+    pub lookahead_m: f64,
+    /// Integration step of the kinematics, s.
+    pub step_s: f64,
+}
+
+/// The path the robot follows. All shapes are centred on `center_m` (world x, y, m).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TrajectoryCfg {
+    /// Back and forth along a straight segment, turning in place at the ends.
+    Line {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Segment length, m.
+        length_m: f64,
+        /// Direction of the segment, rad from world +x.
+        direction_rad: f64,
+    },
+    /// A circle, counter-clockwise.
+    Circle {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Radius, m.
+        radius_m: f64,
+    },
+    /// A figure-eight (lemniscate of Gerono): x = a sin t, y = b sin t cos t.
+    FigureEight {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Full extent along x, m.
+        length_m: f64,
+        /// Full extent along y, m.
+        width_m: f64,
+    },
+    /// Boustrophedon coverage of a rectangle: rows along x, spaced along y.
+    Lawnmower {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Rectangle size (x, y), m.
+        size_m: [f64; 2],
+        /// Row spacing, m.
+        spacing_m: f64,
+    },
+    /// Random waypoints, uniform in a rectangle (drawn from the run's seed).
+    RandomWaypoints {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Rectangle size (x, y), m.
+        size_m: [f64; 2],
+        /// Number of waypoints before the path repeats.
+        count: usize,
+    },
+    /// The calibration sweep: a lawnmower along x then one along y over the same rectangle, so
+    /// the calibration sees the area at several headings.
+    CalibrationSweep {
+        /// Centre, m.
+        center_m: [f64; 2],
+        /// Rectangle size (x, y), m.
+        size_m: [f64; 2],
+        /// Row spacing, m.
+        spacing_m: f64,
+    },
+}
+
+/// Floor unevenness (gives small roll, pitch and height changes) and an optional ramp.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FloorCfg {
+    /// Standard deviation of the floor slope (roll and pitch of the robot), rad.
+    pub tilt_std_rad: f64,
+    /// Typical wavelength of the unevenness, m.
+    pub wavelength_m: f64,
+    /// Number of random plane-wave components of the height field.
+    pub components: usize,
+    /// Constant floor gradient (dh/dx, dh/dy), m/m: a ramp that raises the receiver.
+    #[serde(default)]
+    pub ramp_gradient: [f64; 2],
+}
+
+/// Occlusion events: one photodiode shadowed for a while.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OcclusionCfg {
+    /// Mean onset rate (Poisson), events per second.
+    pub rate_per_s: f64,
+    /// Duration of one event, s.
+    pub duration_s: f64,
+    /// Amplitude factor of the shadowed photodiode during the event (0 = fully dark).
+    pub attenuation: f64,
+}
+
+/// The optical chain after eq. 1: demodulator, ADC, timing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpticsCfg {
+    /// LED time multiplexing: each LED emits alone for `slot_ms`, so the LEDs are sampled at
+    /// different poses; off = frequency division, all LEDs sampled at the frame time.
+    pub multiplexing: bool,
+    /// Slot length with multiplexing, ms (paper: 15).
+    pub slot_ms: f64,
+    /// Optical frame rate without multiplexing, Hz.
+    pub frame_rate_hz: f64,
+    /// Additive demodulator noise, standard deviation, V.
+    pub additive_noise_v: f64,
+    /// Proportional (multiplicative) noise, standard deviation as a fraction of the amplitude.
+    pub proportional_noise: f64,
+    /// Ambient offset added to every demodulated amplitude, V.
+    pub ambient_offset_v: f64,
+    /// Per-photodiode spread of that offset (drawn once per run), V.
+    pub ambient_offset_std_v: f64,
+    /// Common-mode gain drift of the beacon (both LEDs together: supply, temperature), as a
+    /// stationary standard deviation of the relative gain (Ornstein–Uhlenbeck process). It
+    /// cancels in `ln(V2/V1)` but not in `V1` alone.
+    #[serde(default)]
+    pub gain_drift_std: f64,
+    /// Correlation time of that drift, s.
+    #[serde(default = "one")]
+    pub gain_drift_tau_s: f64,
+    /// ADC resolution, bits (0 = ideal, no quantisation).
+    pub adc_bits: u32,
+    /// ADC full scale, V (values clip to 0 ..= full scale).
+    pub adc_full_scale_v: f64,
+    /// Occlusion events.
+    pub occlusion: OcclusionCfg,
+}
+
+/// The Bosch BNO055 in its raw (non-fusion) mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuCfg {
+    /// Output data rate, Hz.
+    pub rate_hz: f64,
+    /// Gyroscope white-noise density, rad/s/√Hz.
+    pub gyro_noise_density_rad_s_sqrt_hz: f64,
+    /// Gyroscope bandwidth used with the density, Hz.
+    pub gyro_bandwidth_hz: f64,
+    /// Per-axis gyroscope zero-rate offset, standard deviation (drawn per run), rad/s.
+    pub gyro_bias_std_rad_s: f64,
+    /// Gyroscope bias random walk, rad/s per √s.
+    pub gyro_bias_walk_rad_s_sqrt_s: f64,
+    /// Gyroscope scale error, standard deviation (fraction).
+    pub gyro_scale_std: f64,
+    /// Gyroscope range, rad/s (saturates).
+    pub gyro_range_rad_s: f64,
+    /// Accelerometer white-noise density, m/s²/√Hz.
+    pub accel_noise_density_m_s2_sqrt_hz: f64,
+    /// Accelerometer bandwidth used with the density, Hz.
+    pub accel_bandwidth_hz: f64,
+    /// Per-axis accelerometer zero-g offset, standard deviation (drawn per run), m/s².
+    pub accel_bias_std_m_s2: f64,
+    /// Accelerometer bias random walk, m/s² per √s.
+    pub accel_bias_walk_m_s2_sqrt_s: f64,
+    /// Accelerometer scale error, standard deviation (fraction).
+    pub accel_scale_std: f64,
+    /// Accelerometer range, m/s² (saturates).
+    pub accel_range_m_s2: f64,
+    /// Vibration of the chassis while driving: white specific-force noise per m/s of speed,
+    /// m/s² per (m/s).
+    #[serde(default)]
+    pub vibration_m_s2_per_m_s: f64,
+}
+
+/// The reference system (motion capture).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MocapCfg {
+    /// Output rate, Hz.
+    pub rate_hz: f64,
+    /// Position noise per axis, standard deviation, m.
+    pub position_noise_m: f64,
+    /// Orientation noise per axis (small rotation), standard deviation, rad.
+    pub orientation_noise_rad: f64,
+}
+
+/// The estimator the simulated firmware runs (its Estimate frames go into the recording).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorCfg {
+    /// Run the estimator and emit Estimate frames.
+    pub enabled: bool,
+    /// Estimator configuration TOML, relative to the scenario file (empty = paper defaults).
+    #[serde(default)]
+    pub config: String,
+    /// Calibration TOML, relative to the scenario file (empty = no estimator output).
+    #[serde(default)]
+    pub calibration: String,
+}
+
+/// The serial link and device housekeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkCfg {
+    /// Baud rate used to time the frames' arrival, bit/s (10 bits per byte).
+    pub baud: u32,
+    /// Fixed host-side latency added to every frame, µs.
+    pub latency_us: u64,
+    /// Period of the Status frames, s.
+    pub status_period_s: f64,
+    /// Host clock at device time 0, ns since the Unix epoch (fixed so runs are reproducible).
+    pub host_epoch_ns: u64,
+}
+
+/// A complete scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name.
+    pub name: String,
+    /// What the scenario is for.
+    #[serde(default)]
+    pub description: String,
+    /// Default seed of the random streams.
+    pub seed: u64,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// The beacon.
+    pub beacon: BeaconCfg,
+    /// The receiver.
+    pub receiver: ReceiverCfg,
+    /// The robot.
+    pub robot: RobotCfg,
+    /// The path.
+    pub trajectory: TrajectoryCfg,
+    /// The floor.
+    pub floor: FloorCfg,
+    /// The optical chain.
+    pub optics: OpticsCfg,
+    /// The IMU.
+    pub imu: ImuCfg,
+    /// The reference system.
+    pub mocap: MocapCfg,
+    /// The simulated firmware's estimator.
+    pub estimator: EstimatorCfg,
+    /// The link.
+    pub link: LinkCfg,
+    /// Directory of the scenario file (paths inside are relative to it); not part of the file.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// The scenario TOML after overrides, as stored in recordings; not part of the file.
+    #[serde(skip)]
+    pub source_toml: String,
+}
+
+impl Scenario {
+    /// Loads `path`, applies the `KEY=VALUE` overrides in order, and validates.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml_str(&text, &file, &base, overrides)
+    }
+
+    /// Parses scenario text (`file` names it in errors; `base_dir` resolves relative paths).
+    pub fn from_toml_str(
+        text: &str,
+        file: &str,
+        base_dir: &Path,
+        overrides: &[String],
+    ) -> Result<Scenario, ScenarioError> {
+        let mut table = parse_with_base(text, file, base_dir, 0)?;
+        for arg in overrides {
+            apply_override(&mut table, arg).map_err(|reason| ScenarioError::Override {
+                file: file.to_string(),
+                arg: arg.clone(),
+                reason,
+            })?;
+        }
+        let value = toml::Value::Table(table.clone());
+        let mut scenario: Scenario =
+            serde_path_to_error::deserialize(value).map_err(|e| ScenarioError::Invalid {
+                file: file.to_string(),
+                key: path_string(e.path()),
+                expected: e.inner().to_string(),
+            })?;
+        scenario.base_dir = base_dir.to_path_buf();
+        scenario.source_toml = toml::to_string(&table).unwrap_or_else(|_| text.to_string());
+        scenario.validate(file)?;
+        Ok(scenario)
+    }
+
+    /// Range checks that the types cannot express.
+    fn validate(&self, file: &str) -> Result<(), ScenarioError> {
+        let bad = |key: &str, expected: &str| ScenarioError::Invalid {
+            file: file.to_string(),
+            key: key.to_string(),
+            expected: expected.to_string(),
+        };
+        let pos = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, &format!("a finite number > 0, found {v}")))
+            }
+        };
+        let nonneg = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, &format!("a finite number >= 0, found {v}")))
+            }
+        };
+        pos("duration_s", self.duration_s)?;
+        if !(2..=inlock_core::MAX_LEDS).contains(&self.beacon.leds.len()) {
+            return Err(bad(
+                "beacon.leds",
+                &format!("2 or 3 LED tables, found {}", self.beacon.leds.len()),
+            ));
+        }
+        for (i, led) in self.beacon.leds.iter().enumerate() {
+            pos(&format!("beacon.leds.{i}.gamma_v_m2"), led.gamma_v_m2)?;
+            pos(&format!("beacon.leds.{i}.sigma_rad"), led.sigma_rad)?;
+            if !(0.0..std::f64::consts::FRAC_PI_2).contains(&led.tilt_rad) {
+                return Err(bad(
+                    &format!("beacon.leds.{i}.tilt_rad"),
+                    &format!("a tilt in [0, pi/2) rad, found {}", led.tilt_rad),
+                ));
+            }
+        }
+        nonneg("beacon.led_separation_m", self.beacon.led_separation_m)?;
+        pos("receiver.height_m", self.receiver.height_m)?;
+        if self.receiver.pd_positions_m.iter().any(|p| p[2] != 0.0) {
+            return Err(bad(
+                "receiver.pd_positions_m",
+                "photodiodes in the body x-y plane (z = 0)",
+            ));
+        }
+        pos("robot.max_speed_m_s", self.robot.max_speed_m_s)?;
+        pos("robot.max_yaw_rate_rad_s", self.robot.max_yaw_rate_rad_s)?;
+        pos("robot.max_accel_m_s2", self.robot.max_accel_m_s2)?;
+        pos(
+            "robot.max_yaw_accel_rad_s2",
+            self.robot.max_yaw_accel_rad_s2,
+        )?;
+        pos("robot.cruise_speed_m_s", self.robot.cruise_speed_m_s)?;
+        pos("robot.lookahead_m", self.robot.lookahead_m)?;
+        if !(self.robot.step_s > 0.0 && self.robot.step_s <= 0.005) {
+            return Err(bad("robot.step_s", "a step in (0, 0.005] s"));
+        }
+        match &self.trajectory {
+            TrajectoryCfg::Line { length_m, .. } => pos("trajectory.length_m", *length_m)?,
+            TrajectoryCfg::Circle { radius_m, .. } => pos("trajectory.radius_m", *radius_m)?,
+            TrajectoryCfg::FigureEight {
+                length_m, width_m, ..
+            } => {
+                pos("trajectory.length_m", *length_m)?;
+                pos("trajectory.width_m", *width_m)?;
+            }
+            TrajectoryCfg::Lawnmower {
+                size_m, spacing_m, ..
+            }
+            | TrajectoryCfg::CalibrationSweep {
+                size_m, spacing_m, ..
+            } => {
+                pos("trajectory.size_m.0", size_m[0])?;
+                pos("trajectory.size_m.1", size_m[1])?;
+                pos("trajectory.spacing_m", *spacing_m)?;
+            }
+            TrajectoryCfg::RandomWaypoints { size_m, count, .. } => {
+                pos("trajectory.size_m.0", size_m[0])?;
+                pos("trajectory.size_m.1", size_m[1])?;
+                if *count < 2 {
+                    return Err(bad("trajectory.count", "at least 2 waypoints"));
+                }
+            }
+        }
+        nonneg("floor.tilt_std_rad", self.floor.tilt_std_rad)?;
+        pos("floor.wavelength_m", self.floor.wavelength_m)?;
+        pos("optics.slot_ms", self.optics.slot_ms)?;
+        pos("optics.frame_rate_hz", self.optics.frame_rate_hz)?;
+        nonneg("optics.additive_noise_v", self.optics.additive_noise_v)?;
+        nonneg("optics.proportional_noise", self.optics.proportional_noise)?;
+        nonneg(
+            "optics.ambient_offset_std_v",
+            self.optics.ambient_offset_std_v,
+        )?;
+        nonneg("optics.gain_drift_std", self.optics.gain_drift_std)?;
+        pos("optics.gain_drift_tau_s", self.optics.gain_drift_tau_s)?;
+        if self.optics.adc_bits > 24 {
+            return Err(bad("optics.adc_bits", "0 (ideal) to 24 bits"));
+        }
+        pos("optics.adc_full_scale_v", self.optics.adc_full_scale_v)?;
+        nonneg(
+            "optics.occlusion.rate_per_s",
+            self.optics.occlusion.rate_per_s,
+        )?;
+        nonneg(
+            "optics.occlusion.duration_s",
+            self.optics.occlusion.duration_s,
+        )?;
+        if !(0.0..=1.0).contains(&self.optics.occlusion.attenuation) {
+            return Err(bad("optics.occlusion.attenuation", "a factor in [0, 1]"));
+        }
+        pos("imu.rate_hz", self.imu.rate_hz)?;
+        for (k, v) in [
+            (
+                "imu.gyro_noise_density_rad_s_sqrt_hz",
+                self.imu.gyro_noise_density_rad_s_sqrt_hz,
+            ),
+            ("imu.gyro_bias_std_rad_s", self.imu.gyro_bias_std_rad_s),
+            (
+                "imu.gyro_bias_walk_rad_s_sqrt_s",
+                self.imu.gyro_bias_walk_rad_s_sqrt_s,
+            ),
+            ("imu.gyro_scale_std", self.imu.gyro_scale_std),
+            (
+                "imu.accel_noise_density_m_s2_sqrt_hz",
+                self.imu.accel_noise_density_m_s2_sqrt_hz,
+            ),
+            ("imu.accel_bias_std_m_s2", self.imu.accel_bias_std_m_s2),
+            (
+                "imu.accel_bias_walk_m_s2_sqrt_s",
+                self.imu.accel_bias_walk_m_s2_sqrt_s,
+            ),
+            ("imu.accel_scale_std", self.imu.accel_scale_std),
+            (
+                "imu.vibration_m_s2_per_m_s",
+                self.imu.vibration_m_s2_per_m_s,
+            ),
+            ("mocap.position_noise_m", self.mocap.position_noise_m),
+            (
+                "mocap.orientation_noise_rad",
+                self.mocap.orientation_noise_rad,
+            ),
+        ] {
+            nonneg(k, v)?;
+        }
+        pos("imu.gyro_bandwidth_hz", self.imu.gyro_bandwidth_hz)?;
+        pos("imu.accel_bandwidth_hz", self.imu.accel_bandwidth_hz)?;
+        pos("imu.gyro_range_rad_s", self.imu.gyro_range_rad_s)?;
+        pos("imu.accel_range_m_s2", self.imu.accel_range_m_s2)?;
+        pos("mocap.rate_hz", self.mocap.rate_hz)?;
+        if self.link.baud == 0 {
+            return Err(bad("link.baud", "a baud rate > 0"));
+        }
+        pos("link.status_period_s", self.link.status_period_s)?;
+        Ok(())
+    }
+
+    /// Removes every random term (`--noise off`): demodulator noise, ambient offset, occlusions,
+    /// IMU noise, biases, drifts and scale errors, floor unevenness, reference noise. The ADC's
+    /// quantisation and clipping stay (they are deterministic; `optics.adc_bits = 0` removes
+    /// quantisation).
+    pub fn without_noise(mut self) -> Scenario {
+        let o = &mut self.optics;
+        o.additive_noise_v = 0.0;
+        o.proportional_noise = 0.0;
+        o.ambient_offset_v = 0.0;
+        o.ambient_offset_std_v = 0.0;
+        o.gain_drift_std = 0.0;
+        o.occlusion.rate_per_s = 0.0;
+        let i = &mut self.imu;
+        i.gyro_noise_density_rad_s_sqrt_hz = 0.0;
+        i.gyro_bias_std_rad_s = 0.0;
+        i.gyro_bias_walk_rad_s_sqrt_s = 0.0;
+        i.gyro_scale_std = 0.0;
+        i.accel_noise_density_m_s2_sqrt_hz = 0.0;
+        i.accel_bias_std_m_s2 = 0.0;
+        i.accel_bias_walk_m_s2_sqrt_s = 0.0;
+        i.accel_scale_std = 0.0;
+        i.vibration_m_s2_per_m_s = 0.0;
+        self.floor.tilt_std_rad = 0.0;
+        self.mocap.position_noise_m = 0.0;
+        self.mocap.orientation_noise_rad = 0.0;
+        self
+    }
+
+    /// Time between optical frames, µs.
+    pub fn optical_period_us(&self) -> u64 {
+        if self.optics.multiplexing {
+            (self.optics.slot_ms * 1000.0).round() as u64 * self.beacon.leds.len() as u64
+        } else {
+            (1e6 / self.optics.frame_rate_hz).round().max(1.0) as u64
+        }
+    }
+
+    /// World positions of the LEDs, m.
+    pub fn led_positions_m(&self) -> Vec<[f64; 3]> {
+        let n = self.beacon.leds.len() as f64;
+        self.beacon
+            .leds
+            .iter()
+            .enumerate()
+            .map(|(i, led)| {
+                let x = ((n - 1.0) / 2.0 - i as f64) * self.beacon.led_separation_m;
+                [x + led.offset_m[0], led.offset_m[1], led.offset_m[2]]
+            })
+            .collect()
+    }
+
+    /// Resolves a path written in the scenario relative to the scenario's directory.
+    pub fn resolve(&self, p: &str) -> PathBuf {
+        let p = Path::new(p);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+}
+
+/// Parses scenario text; a top-level `base = "other.toml"` (relative to this file) loads that
+/// scenario first and lays this file's keys over it (tables merge key by key, other values
+/// replace; a table with a `kind` key, like `[trajectory]`, replaces the base's whole), so
+/// variants only state what differs.
+fn parse_with_base(
+    text: &str,
+    file: &str,
+    base_dir: &Path,
+    depth: usize,
+) -> Result<toml::Table, ScenarioError> {
+    let mut table: toml::Table =
+        text.parse()
+            .map_err(|e: toml::de::Error| ScenarioError::Syntax {
+                file: file.to_string(),
+                message: e.to_string().trim().to_string(),
+            })?;
+    let Some(base) = table.remove("base") else {
+        return Ok(table);
+    };
+    let bad = |expected: &str| ScenarioError::Invalid {
+        file: file.to_string(),
+        key: "base".into(),
+        expected: expected.into(),
+    };
+    let toml::Value::String(base) = base else {
+        return Err(bad("a path (string) to the base scenario"));
+    };
+    if depth > 8 {
+        return Err(bad("at most 8 levels of `base` (is there a cycle?)"));
+    }
+    let path = base_dir.join(&base);
+    let bfile = path.display().to_string();
+    let btext = std::fs::read_to_string(&path).map_err(|source| ScenarioError::Io {
+        file: bfile.clone(),
+        source,
+    })?;
+    let bdir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut merged = parse_with_base(&btext, &bfile, &bdir, depth + 1)?;
+    merge(&mut merged, table);
+    Ok(merged)
+}
+
+fn merge(into: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (into.get_mut(&k), v) {
+            // A table with a `kind` (the trajectory) is a different variant: replace it whole.
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) if !b.contains_key("kind") => {
+                merge(a, b)
+            }
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn path_string(p: &serde_path_to_error::Path) -> String {
+    let s = p.to_string();
+    if s == "." || s.is_empty() {
+        "(top level)".to_string()
+    } else {
+        s.replace('[', ".").replace(']', "")
+    }
+}
+
+/// Applies one `a.b.c=VALUE` override to a TOML table. VALUE is parsed as a TOML value
+/// (`3`, `2.5`, `true`, `[0.0, 0.9]`, `"text"`); anything that does not parse is a string.
+/// Array elements are addressed by index (`beacon.leds.1.tilt_rad=0.4`).
+pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), String> {
+    let (key, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| "expected KEY=VALUE".to_string())?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err("empty key".into());
+    }
+    let value: toml::Value = match format!("v = {}", raw.trim()).parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or(toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut cur: &mut toml::Value = {
+        // Work on the root as a Value so tables and arrays are handled alike.
+        let first = parts[0];
+        if parts.len() == 1 {
+            table.insert(first.to_string(), value);
+            return Ok(());
+        }
+        table
+            .get_mut(first)
+            .ok_or_else(|| format!("no key `{first}` in the scenario"))?
+    };
+    for (depth, part) in parts.iter().enumerate().skip(1) {
+        let last = depth == parts.len() - 1;
+        let prefix = parts[..depth].join(".");
+        match cur {
+            toml::Value::Table(t) => {
+                if last {
+                    t.insert(part.to_string(), value);
+                    return Ok(());
+                }
+                cur = t
+                    .get_mut(*part)
+                    .ok_or_else(|| format!("no key `{part}` under `{prefix}`"))?;
+            }
+            toml::Value::Array(a) => {
+                let idx: usize = part.parse().map_err(|_| {
+                    format!("`{prefix}` is an array: expected an index, found `{part}`")
+                })?;
+                let len = a.len();
+                let slot = a.get_mut(idx).ok_or_else(|| {
+                    format!("`{prefix}` has {len} elements, index {idx} is out of range")
+                })?;
+                if last {
+                    *slot = value;
+                    return Ok(());
+                }
+                cur = slot;
+            }
+            _ => return Err(format!("`{prefix}` is a value, not a table or array")),
+        }
+    }
+    Ok(())
+}

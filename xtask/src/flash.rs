@@ -1,8 +1,12 @@
-//! `cargo xtask flash`: release build, ELF → Intel HEX, image checks, teensy_loader_cli.
-//! (Owned by the firmware work; see issue 6.)
+//! `cargo xtask flash`: release build of the Teensy firmware, ELF → Intel HEX in Rust, image
+//! checks (size, flash configuration field), then `teensy_loader_cli`. Also the image helpers the
+//! `mcu-bench` subcommand uses for flash and RAM figures.
 
-use anyhow::{Result, bail};
-use std::path::PathBuf;
+use crate::test::Step;
+use crate::util::{capture, firmware_cargo, on_path, root, run as sh};
+use anyhow::{Context, Result, bail, ensure};
+use object::read::elf::{ElfFile32, FileHeader, ProgramHeader};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `cargo xtask flash`.
 #[derive(Debug, clap::Args)]
@@ -12,11 +16,467 @@ pub struct FlashArgs {
     pub hex_only: Option<PathBuf>,
 }
 
-pub fn run(_args: &FlashArgs) -> Result<()> {
-    bail!("the firmware does not exist yet (issue 6)")
+/// Flash of the MK20DX256, bytes.
+pub const FLASH_SIZE: u32 = 256 * 1024;
+/// RAM of the MK20DX256: SRAM_L 0x1FFF_8000..0x2000_0000 and SRAM_U 0x2000_0000..0x2000_8000.
+pub const RAM_START: u32 = 0x1FFF_8000;
+/// End of RAM (exclusive).
+pub const RAM_END: u32 = 0x2000_8000;
+/// Kinetis flash configuration field at 0x400..0x410: backdoor key and FPROT all 0xFF, FSEC =
+/// 0xFE (unsecured; 0b11 in the low bits would secure the chip), FOPT, FEPROT, FDPROT = 0xFF —
+/// the bytes Teensyduino uses on the 3.2 and firmware/teensy/src/startup.rs links there.
+pub const FLASH_CONFIG_ADDR: u32 = 0x400;
+/// See [`FLASH_CONFIG_ADDR`].
+pub const EXPECTED_FLASH_CONFIG: [u8; 16] = [
+    0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFE, 0xFF, 0xFF, 0xFF,
+];
+/// Debian's package for the loader.
+const LOADER_INSTALL: &str = "sudo apt-get install teensy-loader-cli";
+
+/// The firmware's release ELF.
+pub fn firmware_elf() -> PathBuf {
+    root().join("firmware/target/thumbv7em-none-eabi/release/inlock-firmware")
+}
+
+/// Builds the firmware in release.
+pub fn build_release() -> Result<PathBuf> {
+    sh(firmware_cargo().args(["build", "--release", "-p", "inlock-firmware"]))?;
+    Ok(firmware_elf())
+}
+
+/// One loadable piece of an image at its load (physical) address.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Segment {
+    /// Load address (LMA: where the bytes sit in flash, also for .data).
+    pub addr: u32,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
+/// An image as laid out in flash, plus the RAM it claims.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Image {
+    /// Loadable bytes by load address, sorted, non-overlapping.
+    pub segments: Vec<Segment>,
+    /// RAM the image occupies at run time (.data + .bss + .uninit), bytes.
+    pub ram_bytes: u32,
+}
+
+impl Image {
+    /// Reads the loadable segments of a 32-bit little-endian ELF (program headers, physical
+    /// addresses).
+    pub fn from_elf(bytes: &[u8]) -> Result<Image> {
+        let elf = ElfFile32::<object::LittleEndian>::parse(bytes).context("not a 32-bit LE ELF")?;
+        let endian = elf.endian();
+        let mut segments = Vec::new();
+        let mut ram_bytes = 0u32;
+        for ph in elf.elf_header().program_headers(endian, bytes)? {
+            if ph.p_type(endian) != object::elf::PT_LOAD {
+                continue;
+            }
+            let vaddr = ph.p_vaddr(endian);
+            if (RAM_START..RAM_END).contains(&vaddr) {
+                ram_bytes += ph.p_memsz(endian);
+            }
+            let data = ph
+                .data(endian, bytes)
+                .map_err(|()| anyhow::anyhow!("segment at {vaddr:#x} lies outside the file"))?;
+            if !data.is_empty() {
+                segments.push(Segment {
+                    addr: ph.p_paddr(endian),
+                    data: data.to_vec(),
+                });
+            }
+        }
+        segments.sort_by_key(|s| s.addr);
+        for w in segments.windows(2) {
+            let end = u64::from(w[0].addr) + w[0].data.len() as u64;
+            ensure!(
+                end <= u64::from(w[1].addr),
+                "segments overlap at {:#x}",
+                w[1].addr
+            );
+        }
+        Ok(Image {
+            segments,
+            ram_bytes,
+        })
+    }
+
+    /// Loadable bytes (what the flash holds), bytes.
+    pub fn flash_bytes(&self) -> u32 {
+        self.segments.iter().map(|s| s.data.len() as u32).sum()
+    }
+
+    /// One past the highest loaded address.
+    pub fn end(&self) -> u64 {
+        self.segments
+            .iter()
+            .map(|s| u64::from(s.addr) + s.data.len() as u64)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The byte at `addr`, if loaded.
+    pub fn byte_at(&self, addr: u32) -> Option<u8> {
+        self.segments.iter().find_map(|s| {
+            let off = addr.checked_sub(s.addr)? as usize;
+            s.data.get(off).copied()
+        })
+    }
+
+    /// The checks made before anything is written: fits in flash, the flash configuration field
+    /// is exactly [`EXPECTED_FLASH_CONFIG`], and the vector table's stack pointer and reset
+    /// vector point into RAM and flash.
+    pub fn check(&self) -> Result<()> {
+        ensure!(!self.segments.is_empty(), "the image is empty");
+        ensure!(
+            self.end() <= u64::from(FLASH_SIZE),
+            "the image ends at {:#x}, beyond the {} KiB flash",
+            self.end(),
+            FLASH_SIZE / 1024
+        );
+        let mut fcf = [0u8; 16];
+        for (i, b) in fcf.iter_mut().enumerate() {
+            *b = self
+                .byte_at(FLASH_CONFIG_ADDR + i as u32)
+                .with_context(|| {
+                    format!(
+                        "flash configuration byte {:#x} is missing",
+                        FLASH_CONFIG_ADDR + i as u32
+                    )
+                })?;
+        }
+        if fcf != EXPECTED_FLASH_CONFIG {
+            bail!(
+                "flash configuration field at 0x400 is {fcf:02X?}, expected {EXPECTED_FLASH_CONFIG:02X?} \
+                 (FSEC must be 0xFE; writing a secured FSEC would lock the chip)"
+            );
+        }
+        let word = |a: u32| -> Result<u32> {
+            let b: Vec<u8> = (a..a + 4)
+                .map(|x| {
+                    self.byte_at(x)
+                        .with_context(|| format!("vector table byte {x:#x} missing"))
+                })
+                .collect::<Result<_>>()?;
+            Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        };
+        let sp = word(0)?;
+        let reset = word(4)?;
+        ensure!(
+            (RAM_START..=RAM_END).contains(&sp),
+            "initial stack pointer {sp:#010x} is not in RAM"
+        );
+        ensure!(
+            reset & 1 == 1 && reset < FLASH_SIZE,
+            "reset vector {reset:#010x} is not a Thumb address in flash"
+        );
+        Ok(())
+    }
+
+    /// Intel HEX: 16-byte data records, an Extended Linear Address record wherever the upper 16
+    /// address bits change, End Of File.
+    pub fn to_ihex(&self) -> Result<String> {
+        let mut records = Vec::new();
+        let mut upper: Option<u16> = None;
+        for seg in &self.segments {
+            let mut addr = seg.addr;
+            let mut rest = &seg.data[..];
+            while !rest.is_empty() {
+                let hi = (addr >> 16) as u16;
+                if upper != Some(hi) {
+                    records.push(ihex::Record::ExtendedLinearAddress(hi));
+                    upper = Some(hi);
+                }
+                // Never let one record cross a 64 KiB boundary.
+                let room = 0x1_0000 - (addr & 0xFFFF);
+                let n = rest.len().min(16).min(room as usize);
+                records.push(ihex::Record::Data {
+                    offset: addr as u16,
+                    value: rest[..n].to_vec(),
+                });
+                addr += n as u32;
+                rest = &rest[n..];
+            }
+        }
+        records.push(ihex::Record::EndOfFile);
+        ihex::create_object_file_representation(&records).context("Intel HEX encoding")
+    }
+
+    /// Parses Intel HEX (data, extended linear/segment address, EOF records) back to segments.
+    pub fn from_ihex(text: &str) -> Result<Image> {
+        let mut base = 0u32;
+        let mut segments: Vec<Segment> = Vec::new();
+        let mut eof = false;
+        for (i, rec) in ihex::Reader::new(text).enumerate() {
+            let rec = rec.with_context(|| format!("hex record {}", i + 1))?;
+            ensure!(!eof, "record {} after End Of File", i + 1);
+            match rec {
+                ihex::Record::Data { offset, value } => {
+                    let addr = base + u32::from(offset);
+                    match segments.last_mut() {
+                        Some(s) if s.addr + s.data.len() as u32 == addr => s.data.extend(value),
+                        _ => segments.push(Segment { addr, data: value }),
+                    }
+                }
+                ihex::Record::ExtendedLinearAddress(hi) => base = u32::from(hi) << 16,
+                ihex::Record::ExtendedSegmentAddress(seg) => base = u32::from(seg) << 4,
+                ihex::Record::EndOfFile => eof = true,
+                ihex::Record::StartLinearAddress(_) | ihex::Record::StartSegmentAddress { .. } => {}
+            }
+        }
+        ensure!(eof, "no End Of File record");
+        segments.sort_by_key(|s| s.addr);
+        Ok(Image {
+            segments,
+            ram_bytes: 0,
+        })
+    }
+}
+
+/// Builds, checks and writes the hex to `path`; returns the checked image.
+pub fn write_checked_hex(path: &Path) -> Result<Image> {
+    let elf = build_release()?;
+    let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
+    let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
+    image
+        .check()
+        .with_context(|| format!("checking {}", elf.display()))?;
+    let hex = image.to_ihex()?;
+    // The file must describe exactly the checked image.
+    let back = Image::from_ihex(&hex)?;
+    ensure!(
+        back.segments == merge(&image.segments),
+        "hex round trip changed the image"
+    );
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(path, hex).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "wrote {} ({} bytes of flash, {:.1}% of {} KiB; {} bytes of RAM; FSEC 0xFE)",
+        path.display(),
+        image.flash_bytes(),
+        100.0 * f64::from(image.flash_bytes()) / f64::from(FLASH_SIZE),
+        FLASH_SIZE / 1024,
+        image.ram_bytes
+    );
+    Ok(image)
+}
+
+/// Joins segments that touch (as a hex file cannot tell them apart).
+fn merge(segments: &[Segment]) -> Vec<Segment> {
+    let mut out: Vec<Segment> = Vec::new();
+    for s in segments {
+        match out.last_mut() {
+            Some(l) if l.addr + l.data.len() as u32 == s.addr => l.data.extend_from_slice(&s.data),
+            _ => out.push(s.clone()),
+        }
+    }
+    out
+}
+
+pub fn run(args: &FlashArgs) -> Result<()> {
+    let path = args
+        .hex_only
+        .clone()
+        .unwrap_or_else(|| root().join("firmware/target/inlock-firmware.hex"));
+    write_checked_hex(&path)?;
+    if args.hex_only.is_some() {
+        return Ok(());
+    }
+    if !on_path("teensy_loader_cli") {
+        bail!(
+            "teensy_loader_cli is not installed; install it with `{LOADER_INSTALL}` \
+             (or run `cargo xtask provision`), then run `cargo xtask flash` again. \
+             The checked hex is at {}",
+            path.display()
+        );
+    }
+    eprintln!(
+        "press the Teensy's program button: the firmware has no USB stack, so the loader cannot \
+         reboot the board by itself (-w waits for it)"
+    );
+    sh(std::process::Command::new("teensy_loader_cli")
+        .args(["--mcu=TEENSY32", "-w", "-v"])
+        .arg(&path))
+}
+
+/// Runs `teensy_loader_cli --mcu=TEENSY32 -v FILE` without a board; returns its output text.
+/// It reads the file before looking for the board and exits 1 either way, so only the text
+/// tells a good file from a bad one.
+fn loader_reads(path: &Path) -> Result<String> {
+    let out = capture(
+        std::process::Command::new("teensy_loader_cli")
+            .args(["--mcu=TEENSY32", "-v"])
+            .arg(path),
+    )?;
+    Ok(format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    ))
+}
+
+fn check_dir() -> PathBuf {
+    root().join("firmware/target/xtask-checks")
 }
 
 /// Checks this subcommand contributes to `cargo xtask test`.
-pub fn test_steps() -> Vec<crate::test::Step> {
-    Vec::new()
+pub fn test_steps() -> Vec<Step> {
+    vec![
+        Step::new("firmware logic tests (host)", |_| {
+            sh(firmware_cargo().args([
+                "test",
+                "--target",
+                "x86_64-unknown-linux-gnu",
+                "-p",
+                "inlock-fw-logic",
+            ]))
+        }),
+        Step::new("firmware release build + image checks", |_| {
+            let path = check_dir().join("inlock-firmware.hex");
+            let image = write_checked_hex(&path)?;
+            // The checker itself must reject a secured FSEC and an oversized image.
+            let mut secured = image.clone();
+            let seg = secured
+                .segments
+                .iter_mut()
+                .find(|s| s.addr <= 0x40C && 0x40C < s.addr + s.data.len() as u32)
+                .context("no segment holds FSEC")?;
+            seg.data[(0x40C - seg.addr) as usize] = 0xFF;
+            ensure!(
+                secured.check().is_err(),
+                "an image with FSEC = 0xFF passed the check"
+            );
+            let mut big = image.clone();
+            big.segments.push(Segment {
+                addr: FLASH_SIZE - 8,
+                data: vec![0; 16],
+            });
+            ensure!(
+                big.check().is_err(),
+                "an image past 256 KiB passed the check"
+            );
+            Ok(())
+        }),
+        Step::external("teensy_loader_cli reads the hex", |_| {
+            let path = check_dir().join("inlock-firmware.hex");
+            let image = write_checked_hex(&path)?;
+            let text = loader_reads(&path)?;
+            eprintln!("{}", text.trim_end());
+            let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
+            ensure!(
+                text.contains(&expect),
+                "teensy_loader_cli did not print `{expect}`; it said: {text}"
+            );
+            Ok(())
+        }),
+        Step::external("teensy_loader_cli rejects a corrupted hex", |_| {
+            let good = check_dir().join("inlock-firmware.hex");
+            let text = std::fs::read_to_string(&good)
+                .with_context(|| format!("{} (run the build step first)", good.display()))?;
+            // Change one data digit in the middle without fixing the record's checksum.
+            let mut lines: Vec<String> = text.lines().map(String::from).collect();
+            let mid = lines.len() / 2;
+            let line = &mut lines[mid];
+            let pos = 9; // first data digit after ":LLAAAATT"
+            let c = line.as_bytes()[pos];
+            let flipped = if c == b'0' { '1' } else { '0' };
+            line.replace_range(pos..pos + 1, &flipped.to_string());
+            let bad = check_dir().join("corrupted.hex");
+            std::fs::write(&bad, lines.join("\n") + "\n")?;
+            let out = loader_reads(&bad)?;
+            eprintln!("{}", out.trim_end());
+            ensure!(
+                out.contains("error reading intel hex file"),
+                "teensy_loader_cli accepted a hex with a bad checksum: {out}"
+            );
+            ensure!(
+                Image::from_ihex(&std::fs::read_to_string(&bad)?).is_err(),
+                "our reader accepted it"
+            );
+            Ok(())
+        }),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image_with(fcf: [u8; 16]) -> Image {
+        let mut data = vec![0u8; 0x410];
+        data[0..4].copy_from_slice(&0x2000_8000u32.to_le_bytes());
+        data[4..8].copy_from_slice(&0x411u32.to_le_bytes());
+        data[0x400..0x410].copy_from_slice(&fcf);
+        Image {
+            segments: vec![Segment { addr: 0, data }],
+            ram_bytes: 0,
+        }
+    }
+
+    #[test]
+    fn flash_configuration_is_checked() {
+        assert!(image_with(EXPECTED_FLASH_CONFIG).check().is_ok());
+        let mut secured = EXPECTED_FLASH_CONFIG;
+        secured[12] = 0xFF;
+        let err = image_with(secured).check().unwrap_err().to_string();
+        assert!(err.contains("FSEC"), "{err}");
+    }
+
+    #[test]
+    fn oversized_image_is_refused() {
+        let mut img = image_with(EXPECTED_FLASH_CONFIG);
+        img.segments.push(Segment {
+            addr: FLASH_SIZE,
+            data: vec![1],
+        });
+        assert!(img.check().unwrap_err().to_string().contains("256 KiB"));
+    }
+
+    #[test]
+    fn hex_round_trips_across_64k_with_extended_linear_address() {
+        let seg_a = Segment {
+            addr: 0xFFF8,
+            data: (0..40u8).collect(),
+        }; // crosses 0x10000
+        let seg_b = Segment {
+            addr: 0x2_0010,
+            data: vec![0xAB; 5],
+        };
+        let img = Image {
+            segments: vec![seg_a.clone(), seg_b.clone()],
+            ram_bytes: 0,
+        };
+        let hex = img.to_ihex().unwrap();
+        assert!(
+            hex.contains(":020000040001F9"),
+            "ELA record for 0x0001xxxx:\n{hex}"
+        );
+        assert!(hex.trim_end().ends_with(":00000001FF"));
+        let back = Image::from_ihex(&hex).unwrap();
+        assert_eq!(back.segments, vec![seg_a, seg_b]);
+    }
+
+    #[test]
+    fn hex_without_eof_or_with_bad_checksum_is_refused() {
+        let img = Image {
+            segments: vec![Segment {
+                addr: 0,
+                data: vec![1, 2, 3],
+            }],
+            ram_bytes: 0,
+        };
+        let hex = img.to_ihex().unwrap();
+        let no_eof: String = hex
+            .lines()
+            .filter(|l| !l.starts_with(":00000001"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(Image::from_ihex(&no_eof).is_err());
+        let bad = hex.replacen(":03000000010203", ":03000000010204", 1);
+        assert!(Image::from_ihex(&bad).is_err());
+    }
 }

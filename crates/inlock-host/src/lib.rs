@@ -1,1 +1,11 @@
-//! placeholder
+//! InLock host library: reading and verifying device frames from serial ports or any
+//! `std::io::Read`, recording them to MCAP, reading recordings back, re-estimating and
+//! exporting. The `inlock` command (src/main.rs) is a thin layer over these modules.
+
+pub mod reader;
+pub mod recording;
+pub mod ros2;
+pub mod scan;
+
+pub use reader::{Event, FrameReader, LinkStats};
+pub use recording::{GroundTruth, Recording, RecordingError, RecordingMeta, RecordingWriter};

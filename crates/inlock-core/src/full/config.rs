@@ -28,8 +28,9 @@ pub struct FullConfig {
     pub height_noise_m: f32,
     /// Random walk of the heading (gyroscope noise), rad/√s.
     pub yaw_noise_rad: f32,
-    /// Random walk of the yaw-rate bias, rad/s/√s.
-    pub yaw_bias_noise_rad_s: f32,
+    /// Integral gain of the yaw-rate bias loop: each frame the bias moves by this times the
+    /// heading correction the optical update applied, 1/s.
+    pub yaw_bias_gain_per_s: f32,
     /// Model-error floor added to every channel's log-amplitude standard deviation, dimensionless.
     pub model_noise_ln: f32,
     /// Multiplier on the calibrated measurement standard deviation (accounts for correlated
@@ -57,8 +58,6 @@ pub struct FullConfig {
     pub init_max_rms: f32,
     /// Initial standard deviation of the velocity after a (re-)initialisation, m/s.
     pub init_velocity_sigma_m_s: f32,
-    /// Initial standard deviation of the yaw-rate bias, rad/s.
-    pub init_bias_sigma_rad_s: f32,
 }
 
 impl Default for FullConfig {
@@ -72,7 +71,7 @@ impl Default for FullConfig {
             position_noise_m: 0.002,
             height_noise_m: 0.01,
             yaw_noise_rad: 0.003,
-            yaw_bias_noise_rad_s: 0.0005,
+            yaw_bias_gain_per_s: 3.0,
             model_noise_ln: 0.003,
             noise_scale: 1.0,
             tilt_kp: 1.0,
@@ -84,7 +83,6 @@ impl Default for FullConfig {
             led_time_offset_s: [0.0; MAX_LEDS],
             init_max_rms: 4.0,
             init_velocity_sigma_m_s: 0.3,
-            init_bias_sigma_rad_s: 0.02,
         }
     }
 }

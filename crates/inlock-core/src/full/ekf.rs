@@ -1,15 +1,16 @@
-//! The full-mode EKF: state `[x, y, z, yaw, v_x, v_y, b_yaw]` — position of PD A in the world
-//! frame (m), heading (rad), velocity in the robot's own frame (m/s, as in MODEL.md §7) and the
-//! bias of the yaw rate the tilt filter hands over (rad/s).
+//! The full-mode EKF: state `[x, y, z, yaw, v_x, v_y]` — position of PD A in the world frame
+//! (m), heading (rad) and velocity in the robot's own frame (m/s, as in MODEL.md §7). (The
+//! yaw-rate bias is tracked outside the filter by an integral loop on the heading corrections:
+//! a seventh state would cost ~15 % more per frame on the Cortex-M4 for no measured gain.)
 //!
 //! Cost matters on the soft-float Cortex-M4, so both steps exploit sparsity: the transition is
-//! `F = I + G` with at most nine non-zeros in `G`, propagated as `P + G P + P Gᵀ + G P Gᵀ` in
+//! `F = I + G` with at most eight non-zeros in `G`, propagated as `P + G P + P Gᵀ + G P Gᵀ` in
 //! two sparse passes; measurements are scalar (one log amplitude at a time) with a Jacobian row
 //! that is non-zero in `x, y, z, yaw` only, applied sequentially with the symmetric update.
 #![allow(non_snake_case)]
 
 /// State dimension.
-pub const N: usize = 7;
+pub const N: usize = 6;
 /// State indices.
 pub const IX: usize = 0;
 /// y index.
@@ -22,8 +23,6 @@ pub const IPSI: usize = 3;
 pub const IVX: usize = 4;
 /// Lateral velocity index.
 pub const IVY: usize = 5;
-/// Yaw-rate bias index.
-pub const IB: usize = 6;
 
 /// Filter state and covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,6 +66,10 @@ impl Ekf {
     }
 
     /// Covariance prediction `P <- F P Fᵀ + diag(q)` for `F = I + G` (sparse `G`).
+    ///
+    /// `A = F P` row by row, then only the upper triangle of `B = A Fᵀ` (column `c` of `B` is
+    /// column `c` of `A` plus `g · A[:, k]` for every entry `(c, k, g)`), mirrored: the result is
+    /// exactly symmetric and costs about half of the dense product.
     pub fn propagate(&mut self, g: &[GEntry], q: &[f32; N]) {
         let mut A = self.P;
         for e in g {
@@ -78,15 +81,17 @@ impl Ekf {
         let mut B = A;
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
-            for r in 0..N {
+            for r in 0..=i {
                 B[r][i] += e.g * A[r][k];
             }
         }
-        for i in 0..N {
-            B[i][i] += q[i];
+        for r in 0..N {
+            B[r][r] += q[r];
+            for c in (r + 1)..N {
+                B[c][r] = B[r][c];
+            }
         }
         self.P = B;
-        self.symmetrise();
     }
 
     /// Scalar update with innovation `nu`, Jacobian row `h` over `(x, y, z, yaw)`, variance `r`,
@@ -111,28 +116,16 @@ impl Ekf {
         }
         for i in 0..N {
             let ki = pht[i] * inv_s;
-            for j in i..N {
+            let d = self.P[i][i] - ki * pht[i];
+            // Round-off must never make a variance non-positive.
+            self.P[i][i] = if d > 1e-12 { d } else { 1e-12 };
+            for j in (i + 1)..N {
                 let v = self.P[i][j] - ki * pht[j];
                 self.P[i][j] = v;
                 self.P[j][i] = v;
             }
         }
-        for i in 0..N {
-            if !(self.P[i][i] > 1e-12) {
-                self.P[i][i] = 1e-12;
-            }
-        }
         Update::Used
-    }
-
-    fn symmetrise(&mut self) {
-        for i in 0..N {
-            for j in (i + 1)..N {
-                let v = 0.5 * (self.P[i][j] + self.P[j][i]);
-                self.P[i][j] = v;
-                self.P[j][i] = v;
-            }
-        }
     }
 
     /// True when the state and covariance are finite.

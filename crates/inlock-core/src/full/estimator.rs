@@ -4,7 +4,7 @@
 //! innovation gating, and loss / recovery handling with a multi-start re-initialisation.
 
 use super::config::{FullConfig, ModelCalibration};
-use super::ekf::{Ekf, GEntry, IB, IPSI, IVX, IVY, IX, IY, IZ, N, Update};
+use super::ekf::{Ekf, GEntry, IPSI, IVX, IVY, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::TiltFilter;
@@ -47,10 +47,19 @@ pub struct FullEstimator {
     bad_frames: u16,
     last_health: Health,
     last: Estimate,
+    /// `(cos, sin)` of the EKF heading, kept in step with it without a sine per use.
+    cs: [f32; 2],
+    /// Yaw-rate bias (integral loop on the optical heading corrections), rad/s.
+    yaw_bias_rad_s: f32,
+    /// Time since the previous optical update, s.
+    last_dt_s: f32,
+    /// Tilt of the current frame (quaternion and rotation), computed once per frame.
+    frame_tilt_q: [f32; 4],
+    frame_tilt_r: [[f32; 3]; 3],
     stats: FullStats,
 }
 
-const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-4];
+const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
 
 impl FullEstimator {
     /// A full-mode estimator from its tuning and the physical-model calibration.
@@ -60,7 +69,7 @@ impl FullEstimator {
             cal: *cal,
             pre: Pre::new(&cal.params),
             tilt: TiltFilter::default(),
-            ekf: Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0], DIAG0),
+            ekf: Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0], DIAG0),
             initialised: false,
             last_imu_us: None,
             last_opt_us: None,
@@ -72,6 +81,11 @@ impl FullEstimator {
             unseen_s: 0.0,
             bad_frames: 0,
             last_health: Health::default(),
+            cs: [1.0, 0.0],
+            yaw_bias_rad_s: 0.0,
+            last_dt_s: 0.0,
+            frame_tilt_q: [1.0, 0.0, 0.0, 0.0],
+            frame_tilt_r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             last: Estimate {
                 t_us: 0,
                 position_m: [0.0, 0.0, -2.0],
@@ -90,7 +104,7 @@ impl FullEstimator {
         self.stats
     }
 
-    /// The EKF state `[x, y, z, yaw, v_x, v_y, b_yaw]`.
+    /// The EKF state `[x, y, z, yaw, v_x, v_y]`.
     pub fn state(&self) -> [f32; N] {
         self.ekf.x
     }
@@ -164,7 +178,7 @@ impl FullEstimator {
     }
 
     fn tilt_rotation(&self) -> [[f32; 3]; 3] {
-        rotation(self.tilt.tilt_quaternion())
+        self.frame_tilt_r
     }
 
     fn measurements(&mut self, f: &OpticalFrame, health: &mut Health) -> Meas {
@@ -193,8 +207,8 @@ impl FullEstimator {
                     continue;
                 }
                 let var = rel2 + abs2 / (vc * vc) + floor2;
-                m.z[j][i] = libm::logf(vc);
-                m.w[j][i] = 1.0 / (scale * libm::sqrtf(var));
+                m.v[j][i] = vc;
+                m.var[j][i] = scale * scale * var;
             }
         }
         m
@@ -209,14 +223,10 @@ impl FullEstimator {
             return false;
         }
         let vs = self.cfg.init_velocity_sigma_m_s;
-        let bs = self.cfg.init_bias_sigma_rad_s;
-        let b = if self.stats.inits > 0 {
-            self.ekf.x[IB]
-        } else {
-            0.0
-        };
+        let (s, c) = libm::sincosf(p[3]);
+        self.cs = [c, s];
         self.ekf = Ekf::new(
-            [p[0], p[1], p[2], p[3], 0.0, 0.0, b],
+            [p[0], p[1], p[2], p[3], 0.0, 0.0],
             [
                 0.05 * 0.05,
                 0.05 * 0.05,
@@ -224,7 +234,6 @@ impl FullEstimator {
                 0.05 * 0.05,
                 vs * vs,
                 vs * vs,
-                bs * bs,
             ],
         );
         self.initialised = true;
@@ -237,13 +246,15 @@ impl FullEstimator {
     fn predict(&mut self, dt: f32) {
         let x = &mut self.ekf.x;
         let dpsi = if self.imu_dt_accum_s > 0.0 {
-            self.yaw_accum_rad - x[IB] * self.imu_dt_accum_s
+            self.yaw_accum_rad - self.yaw_bias_rad_s * self.imu_dt_accum_s
         } else {
             0.0
         };
         let psi_mid = x[IPSI] + 0.5 * dpsi;
+        // The frame's only sine: at the midpoint, then a small rotation to the end.
         let (s, c) = libm::sincosf(psi_mid);
-        let t = rotation(self.tilt.tilt_quaternion());
+        self.cs = rotate_cs([c, s], 0.5 * dpsi);
+        let t = self.frame_tilt_r;
         let (vx, vy) = (x[IVX], x[IVY]);
         let w = [
             t[0][0] * vx + t[0][1] * vy,
@@ -295,11 +306,6 @@ impl FullEstimator {
                 k: IVY as u8,
                 g: dt * t[2][1],
             },
-            GEntry {
-                i: IPSI as u8,
-                k: IB as u8,
-                g: -self.imu_dt_accum_s,
-            },
         ];
         let c = &self.cfg;
         let yaw_q = if self.imu_dt_accum_s > 0.0 {
@@ -314,7 +320,6 @@ impl FullEstimator {
             yaw_q * dt,
             c.accel_noise_m_s2 * c.accel_noise_m_s2 * dt,
             c.lateral_accel_noise_m_s2 * c.lateral_accel_noise_m_s2 * dt,
-            c.yaw_bias_noise_rad_s * c.yaw_bias_noise_rad_s * dt,
         ];
         self.ekf.propagate(&g, &q);
         self.yaw_accum_rad = 0.0;
@@ -323,7 +328,7 @@ impl FullEstimator {
 
     fn update(&mut self, m: &Meas, health: &mut Health) -> (u32, u32) {
         let x0 = self.ekf.x;
-        let (s, c) = libm::sincosf(x0[IPSI]);
+        let [c, s] = self.cs;
         let tilt = self.tilt_rotation();
         let r = compose(c, s, &tilt);
         // World velocity for the per-LED measurement-time offsets.
@@ -335,15 +340,17 @@ impl FullEstimator {
         ];
         let mut shift = [[0.0f32; 3]; MAX_LEDS];
         for (sh, dt) in shift.iter_mut().zip(self.cfg.led_time_offset_s.iter()) {
-            *sh = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
+            if *dt != 0.0 {
+                *sh = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
+            }
         }
         let mut ch = [[None; MAX_LEDS]; PD_COUNT];
         eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &r, &shift, &mut ch);
         let (mut used, mut gated) = (0u32, 0u32);
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
-                let w = m.w[j][i];
-                if w <= 0.0 {
+                let var = m.var[j][i];
+                if var <= 0.0 {
                     continue;
                 }
                 let Some(cj) = ch[j][i] else { continue };
@@ -355,9 +362,8 @@ impl FullEstimator {
                     x[IZ] - x0[IZ],
                     wrap(x[IPSI] - x0[IPSI]),
                 ];
-                let pred = cj.ln_v + h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3];
-                let nu = m.z[j][i] - pred;
-                let var = 1.0 / (w * w);
+                let nu = cj.residual(m.v[j][i])
+                    - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
                 match self.ekf.update4(nu, &h, var, self.cfg.gate_nis) {
                     Update::Used => used += 1,
                     Update::Gated => {
@@ -367,6 +373,14 @@ impl FullEstimator {
                     Update::Degenerate => health.insert(Health::REJECT_DEGENERATE),
                 }
             }
+        }
+        let dpsi = wrap(self.ekf.x[IPSI] - x0[IPSI]);
+        self.cs = rotate_cs(self.cs, dpsi);
+        // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
+        // the frame's duration, scaled by the loop gain).
+        if self.last_dt_s > 0.0 && used > 0 {
+            let b = self.yaw_bias_rad_s - self.cfg.yaw_bias_gain_per_s * dpsi;
+            self.yaw_bias_rad_s = b.clamp(-0.1, 0.1);
         }
         self.ekf.x[IPSI] = wrap(self.ekf.x[IPSI]);
         self.ekf.x[IZ] = self.ekf.x[IZ].min(-0.05);
@@ -395,8 +409,10 @@ impl FullEstimator {
             health.insert(Health::TIME_GAP);
             self.initialised = false;
         }
+        self.frame_tilt_q = self.tilt.tilt_quaternion();
+        self.frame_tilt_r = rotation(self.frame_tilt_q);
         let m = self.measurements(f, &mut health);
-        let valid = m.w.iter().flatten().filter(|w| **w > 0.0).count();
+        let valid = m.var.iter().flatten().filter(|v| **v > 0.0).count();
         if !self.initialised {
             self.yaw_accum_rad = 0.0;
             self.imu_dt_accum_s = 0.0;
@@ -407,6 +423,7 @@ impl FullEstimator {
             }
         } else {
             let vx_before = self.ekf.x[IVX];
+            self.last_dt_s = dt;
             self.predict(dt);
             let (used, gated) = self.update(&m, &mut health);
             if used == 0 {
@@ -433,7 +450,7 @@ impl FullEstimator {
                 self.bad_frames = 0;
                 self.unseen_s = 0.0;
                 if !self.ekf.finite() {
-                    self.ekf = Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0], DIAG0);
+                    self.ekf = Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0], DIAG0);
                 }
             }
         }
@@ -453,9 +470,13 @@ impl FullEstimator {
     fn estimate(&self, t_us: u64, health: Health) -> Estimate {
         let x = &self.ekf.x;
         let p = &self.ekf.P;
-        let qt = self.tilt.tilt_quaternion();
+        let qt = self.frame_tilt_q;
         // Half-angle of the yaw without a second sine: q = qz(yaw) ⊗ q_tilt.
-        let (s, c) = libm::sincosf(0.5 * x[IPSI]);
+        // Half angle of the heading from the cached (cos, sin): no sine here.
+        let [cy, sy] = self.cs;
+        let c = libm::sqrtf((0.5 * (1.0 + cy)).max(0.0));
+        let s = libm::sqrtf((0.5 * (1.0 - cy)).max(0.0));
+        let s = if sy < 0.0 { -s } else { s };
         let q = [
             c * qt[0] - s * qt[3],
             c * qt[1] - s * qt[2],
@@ -478,4 +499,20 @@ impl FullEstimator {
             health,
         }
     }
+}
+
+/// `(cos, sin)` of `psi + d` from `(cos, sin)` of `psi`: a short series for small `d` (the
+/// per-frame heading changes), `sincosf` otherwise, then one Newton step back to unit norm.
+fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
+    let (sd, cd) = if d.abs() < 0.1 {
+        let d2 = d * d;
+        // Error below d⁷/5040 and d⁶/720: < 2e-9 for |d| < 0.1.
+        (d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0))), 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0)))
+    } else {
+        libm::sincosf(d)
+    };
+    let c = cs[0] * cd - cs[1] * sd;
+    let s = cs[1] * cd + cs[0] * sd;
+    let k = 1.5 - 0.5 * (c * c + s * s);
+    [c * k, s * k]
 }

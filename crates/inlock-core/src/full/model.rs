@@ -250,15 +250,31 @@ impl LedPre {
     }
 }
 
-/// Log amplitude of one channel and its gradient with respect to the body position and yaw.
+/// One channel's model value in split form and its gradient with respect to the body position
+/// and yaw. `ln V = expo + ln(geo)`; keeping `geo` linear lets the estimator form the innovation
+/// `ln(V_meas / geo) - expo` with a single logarithm per channel.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChannelJac {
-    /// Predicted `ln V` (no offset).
-    pub ln_v: f32,
+    /// `ln gamma_i + ln g_j - theta² / (2 sigma_i²)`.
+    pub expo: f32,
+    /// `cos phi_j / D_ij²`, 1/m².
+    pub geo: f32,
     /// `d ln V / d (x, y, z)` of the body origin, 1/m.
     pub d_pos: [f32; 3],
     /// `d ln V / d yaw` (rotation about world z), 1/rad.
     pub d_yaw: f32,
+}
+
+impl ChannelJac {
+    /// Predicted `ln V` (no offset).
+    pub fn ln_v(&self) -> f32 {
+        self.expo + libm::logf(self.geo)
+    }
+
+    /// `ln(v) - ln V_pred` for an offset-corrected amplitude `v > 0` (one logarithm).
+    pub fn residual(&self, v: f32) -> f32 {
+        libm::logf(v / self.geo) - self.expo
+    }
 }
 
 /// Evaluates one channel with its analytic gradient (f32, the estimator path).
@@ -282,30 +298,33 @@ pub fn ln_amplitude_jac(
     if !(d2 > 1e-6) {
         return None;
     }
-    let inv_d2 = 1.0 / d2;
-    let dd = libm::sqrtf(d2);
-    let inv_dd = 1.0 / dd;
+    let inv_dd = 1.0 / libm::sqrtf(d2);
+    let inv_d2 = inv_dd * inv_dd;
     let md = -dot(normal, d);
     if !(md > 0.0) {
         return None;
     }
     let u = (dot(led.axis, d) * inv_dd).clamp(-1.0, 1.0);
     let th = libm::acosf(u);
-    let ln_v = led.ln_gamma + ln_gain_pd - led.k * th * th + libm::logf(md * inv_d2 * inv_dd);
+    let expo = led.ln_gamma + ln_gain_pd - led.k * th * th;
+    let geo = md * inv_d2 * inv_dd;
     // theta / sin(theta) -> 1 as theta -> 0; sin from u avoids a second transcendental.
     let s2 = 1.0 - u * u;
     let th_over_s = if s2 > 1e-8 { th / libm::sqrtf(s2) } else { 1.0 };
     let c_th = 2.0 * led.k * th_over_s * inv_dd;
     let inv_md = 1.0 / md;
+    let three_inv_d2 = 3.0 * inv_d2;
+    let u_inv_dd = u * inv_dd;
     let mut g = [0.0f32; 3];
     for a in 0..3 {
         // d(-k th²)/dd + d ln(-m·d)/dd + d(-1.5 ln D²)/dd
-        g[a] = c_th * (led.axis[a] - u * d[a] * inv_dd) - normal[a] * inv_md - 3.0 * d[a] * inv_d2;
+        g[a] = c_th * (led.axis[a] - u_inv_dd * d[a]) - normal[a] * inv_md - three_inv_d2 * d[a];
     }
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
-    let d_yaw =
-        g[0] * (-lever[1]) + g[1] * lever[0] - (d[0] * (-normal[1]) + d[1] * normal[0]) * inv_md;
-    if !(ln_v.is_finite()
+    let d_yaw = g[1] * lever[0] - g[0] * lever[1] + (d[0] * normal[1] - d[1] * normal[0]) * inv_md;
+    if !(expo.is_finite()
+        && geo > 0.0
+        && geo.is_finite()
         && g[0].is_finite()
         && g[1].is_finite()
         && g[2].is_finite()
@@ -314,7 +333,8 @@ pub fn ln_amplitude_jac(
         return None;
     }
     Some(ChannelJac {
-        ln_v,
+        expo,
+        geo,
         d_pos: g,
         d_yaw,
     })

@@ -49,10 +49,10 @@ impl Pre {
 /// Measured log amplitudes and their weights (`1 / sigma`, zero when the channel is not used).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Meas {
-    /// `ln(V - o)` per channel `[pd][led]`.
-    pub z: [[f32; MAX_LEDS]; PD_COUNT],
-    /// `1 / sigma` of each channel; 0 = unused.
-    pub w: [[f32; MAX_LEDS]; PD_COUNT],
+    /// Offset-corrected amplitude `V - o` per channel `[pd][led]`, V (> 0 where used).
+    pub v: [[f32; MAX_LEDS]; PD_COUNT],
+    /// Variance of `ln V` of each channel; 0 = unused.
+    pub var: [[f32; MAX_LEDS]; PD_COUNT],
 }
 
 /// Body → world rotation `Rz(yaw) R_tilt` from `cos`, `sin` of the yaw and the tilt rotation.
@@ -119,17 +119,18 @@ fn cost_and_normal(
     }
     for j in 0..PD_COUNT {
         for i in 0..pre.n_leds {
-            let w = m.w[j][i];
-            if w <= 0.0 {
+            let var = m.var[j][i];
+            if var <= 0.0 {
                 continue;
             }
+            let w = 1.0 / libm::sqrtf(var);
             let Some(cj) = ch[j][i] else {
                 // A used channel that the model says cannot see the LED: heavy penalty.
                 cost += 100.0;
                 n += 1;
                 continue;
             };
-            let res = w * (m.z[j][i] - cj.ln_v);
+            let res = w * cj.residual(m.v[j][i]);
             cost += res * res;
             n += 1;
             if want_normal {

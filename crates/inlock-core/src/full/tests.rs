@@ -320,7 +320,7 @@ fn jacobian_matches_finite_differences() {
                     "yaw pd {j} led {i}: {} vs {fd}",
                     jac.d_yaw
                 );
-                assert!((f64::from(jac.ln_v) - f(p0, 0.0)).abs() < 1e-5);
+                assert!((f64::from(jac.ln_v()) - f(p0, 0.0)).abs() < 1e-5);
             }
         }
     }
@@ -563,8 +563,8 @@ fn mirror_sign_resolved_without_prior() {
         let mut m = Meas::default();
         for j in 0..PD_COUNT {
             for i in 0..2 {
-                m.z[j][i] = libm::logf(amp[j][i] - cal.params.offset_v[j][i]);
-                m.w[j][i] = 1.0 / 0.01;
+                m.v[j][i] = amp[j][i] - cal.params.offset_v[j][i];
+                m.var[j][i] = 0.01 * 0.01;
             }
         }
         let (p, rms) = multistart(&pre, &m, &tilt).expect("solution");

@@ -79,8 +79,11 @@ impl TiltFilter {
             accel[1] - kin_accel[1],
             accel[2] - kin_accel[2],
         ];
-        let f_norm = libm::sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
-        let measured_up = if (f_norm - G_M_S2).abs() < accel_gate_m_s2 {
+        // Gate on |f|² (no square root for rejected samples).
+        let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
+        let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
+        let hi = G_M_S2 + accel_gate_m_s2;
+        let measured_up = if f2 > lo * lo && f2 < hi * hi {
             normalise(f)
         } else {
             None
@@ -113,7 +116,10 @@ impl TiltFilter {
             self.up_body[1] + du[1] * dt,
             self.up_body[2] + du[2] * dt,
         ];
-        if let Some(u) = normalise(u) {
+        // |u| stays within ~1e-4 of one per step, so one Newton step renormalises it.
+        let k = 1.5 - 0.5 * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+        let u = [u[0] * k, u[1] * k, u[2] * k];
+        if u.iter().all(|v| v.is_finite()) && u[2] > -2.0 {
             self.up_body = u;
         }
         yaw_rate

@@ -557,16 +557,12 @@ pub fn fit_model(
         }
     }
     for j in 1..PD_COUNT {
-        if o.fit_pd_positions {
-            if let Some(k) = Layout::pd_pos(j) {
-                lay.active[k] = true;
-                lay.active[k + 1] = true;
-            }
+        if let (true, Some(k)) = (o.fit_pd_positions, Layout::pd_pos(j)) {
+            lay.active[k] = true;
+            lay.active[k + 1] = true;
         }
-        if o.fit_pd_gains {
-            if let Some(k) = Layout::pd_gain(j) {
-                lay.active[k] = true;
-            }
+        if let (true, Some(k)) = (o.fit_pd_gains, Layout::pd_gain(j)) {
+            lay.active[k] = true;
         }
     }
     let np = lay.active.iter().filter(|a| **a).count() as u32;

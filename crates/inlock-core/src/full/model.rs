@@ -1,7 +1,9 @@
 //! The physical amplitude model of MODEL.md §3 (eq. 1) in the log domain, with calibrated
 //! parameters, and its analytic gradient with respect to the receiver pose for the EKF.
 //!
-//!     ln V_ij = ln gamma_i + ln g_j - theta_ij^2 / (2 sigma_i^2) + ln(cos phi_j / D_ij^2)
+//! ```text
+//! ln V_ij = ln gamma_i + ln g_j - theta_ij^2 / (2 sigma_i^2) + ln(cos phi_j / D_ij^2)
+//! ```
 //!
 //! where `g_j` is photodiode j's relative responsivity (A = 1). Writing `d = p_j - L_i` (LED →
 //! PD, world frame) and `m` for the PD normal in the world frame, `cos phi_j / D^2 = -m·d / D^3`,

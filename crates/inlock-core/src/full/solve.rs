@@ -279,10 +279,10 @@ pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4]
     for &yaw in &[0.0, FRAC_PI_2, PI, -FRAC_PI_2] {
         for &y in &[0.5f32, -0.5] {
             let start = [0.0, y, -2.0, yaw];
-            if let Some((p, c, n)) = solve_from(pre, m, tilt, start, 25) {
-                if best.as_ref().is_none_or(|b| c < b.1) {
-                    best = Some((p, c, n));
-                }
+            if let Some((p, c, n)) = solve_from(pre, m, tilt, start, 25)
+                && best.as_ref().is_none_or(|b| c < b.1)
+            {
+                best = Some((p, c, n));
             }
         }
     }

@@ -160,15 +160,18 @@ fn simulate(truth_model: &ModelParams, tr: &Traj, rc: &RunCfg, seed: u64) -> Run
                 for v in row.iter_mut().take(truth_model.leds_used()) {
                     let n = f64::from(*v) * rc.noise_rel * rng.gauss() + rc.noise_abs * rng.gauss();
                     *v = ((f64::from(*v) + n) as f32).clamp(0.0, 3.3);
-                    if let Some((t0, t1, pd)) = rc.occlude {
-                        if t_opt >= t0 && t_opt < t1 && j == pd {
-                            *v *= 0.3;
-                        }
+                    if let Some((t0, t1, pd)) = rc.occlude
+                        && t_opt >= t0
+                        && t_opt < t1
+                        && j == pd
+                    {
+                        *v *= 0.3;
                     }
-                    if let Some((t0, t1)) = rc.blackout {
-                        if t_opt >= t0 && t_opt < t1 {
-                            *v = 0.0;
-                        }
+                    if let Some((t0, t1)) = rc.blackout
+                        && t_opt >= t0
+                        && t_opt < t1
+                    {
+                        *v = 0.0;
                     }
                 }
             }
@@ -227,14 +230,14 @@ fn calibration_samples(truth: &ModelParams, seed: u64) -> Vec<ModelSample> {
         let run = simulate(truth, &tr, &rc, seed + k as u64);
         let mut it = run.truth.iter();
         for inp in &run.inputs {
-            if let Input::Optical(f) = inp {
-                if let Some((_, tp)) = it.next() {
-                    out.push(ModelSample {
-                        position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
-                        q_wxyz: q32(tp.q),
-                        amplitude_v: f.amplitude_v,
-                    });
-                }
+            if let Input::Optical(f) = inp
+                && let Some((_, tp)) = it.next()
+            {
+                out.push(ModelSample {
+                    position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
+                    q_wxyz: q32(tp.q),
+                    amplitude_v: f.amplitude_v,
+                });
             }
         }
     }

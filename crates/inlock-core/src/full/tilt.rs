@@ -64,6 +64,7 @@ impl TiltFilter {
 
     /// One IMU step: `gyro` rad/s and `accel` m/s² in the body frame, `kin_accel` the body's own
     /// acceleration in the body frame (m/s²), `dt` s. Returns the yaw rate about world z, rad/s.
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         gyro: [f32; 3],

@@ -192,7 +192,8 @@ fn every_bad_input_is_a_flag() {
             e.health
         );
     }
-    let cases: [(&str, fn(&mut OpticalFrame), Health); 6] = [
+    type Case = (&'static str, fn(&mut OpticalFrame), Health);
+    let cases: [Case; 6] = [
         (
             "NaN",
             |f| f.amplitude_v[1][0] = f32::NAN,

@@ -1,6 +1,6 @@
 //! BROAD (Laidig et al., Data 2021, CC BY 4.0) trials: loading, running the complementary
 //! filter on them, and the benchmark's error metrics (see ../shared/data/broad/README.md).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 
 use std::path::PathBuf;
 

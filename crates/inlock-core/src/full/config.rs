@@ -20,8 +20,17 @@ pub struct FullConfig {
     pub min_amplitude_v: f32,
     /// White-noise acceleration driving the forward velocity, m/s²/√Hz.
     pub accel_noise_m_s2: f32,
-    /// White-noise acceleration driving the lateral velocity (small for a differential drive), m/s²/√Hz.
-    pub lateral_accel_noise_m_s2: f32,
+    /// Position of PD A relative to the robot's wheel-axle centre, robot frame (forward, left),
+    /// m: with a differential drive PD A moves sideways at `yaw rate × forward offset`.
+    pub mount_offset_m: [f32; 2],
+    /// Stationary standard deviation of the beacon's common-mode relative gain (LED power
+    /// drift), dimensionless; modelled as an Ornstein–Uhlenbeck process on `c = ln gain`.
+    pub gain_drift_std: f32,
+    /// Correlation time of that drift, s.
+    pub gain_drift_tau_s: f32,
+    /// Uncalibrated additive offset of each amplitude (demodulator offset that changes between
+    /// runs), standard deviation in V; adds `(offset / V)²` to the variance of `ln V`.
+    pub offset_uncertainty_v: f32,
     /// Random walk of the horizontal position (model error), m/√s.
     pub position_noise_m: f32,
     /// Random walk of the height (floor unevenness, ramps beyond the tilt model), m/√s.
@@ -67,7 +76,10 @@ impl Default for FullConfig {
             saturation_v: 3.25,
             min_amplitude_v: 0.01,
             accel_noise_m_s2: 0.5,
-            lateral_accel_noise_m_s2: 0.1,
+            mount_offset_m: [0.0, 0.0],
+            gain_drift_std: 0.06,
+            gain_drift_tau_s: 5.0,
+            offset_uncertainty_v: 0.002,
             position_noise_m: 0.002,
             height_noise_m: 0.01,
             yaw_noise_rad: 0.003,

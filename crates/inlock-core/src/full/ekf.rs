@@ -1,7 +1,10 @@
-//! The full-mode EKF: state `[x, y, z, yaw, v_x, v_y]` — position of PD A in the world frame
-//! (m), heading (rad) and velocity in the robot's own frame (m/s, as in MODEL.md §7). (The
-//! yaw-rate bias is tracked outside the filter by an integral loop on the heading corrections:
-//! a seventh state would cost ~15 % more per frame on the Cortex-M4 for no measured gain.)
+//! The full-mode EKF: state `[x, y, z, yaw, c, v]` — position of PD A in the world frame (m),
+//! heading (rad), the beacon's common-mode log gain `c` (LED power drift: it multiplies every
+//! amplitude alike, so it would otherwise read as a height change) and the robot's forward
+//! speed (m/s). The lateral velocity of PD A follows from the differential-drive kinematics
+//! (yaw rate times the configured mount offset), and the yaw-rate bias is tracked outside the
+//! filter by an integral loop on the heading corrections: each extra state costs ~15 % per
+//! frame on the Cortex-M4.
 //!
 //! Cost matters on the soft-float Cortex-M4, so both steps exploit sparsity: the transition is
 //! `F = I + G` with at most eight non-zeros in `G`, propagated as `P + G P + P Gᵀ + G P Gᵀ` in
@@ -19,10 +22,10 @@ pub const IY: usize = 1;
 pub const IZ: usize = 2;
 /// Heading index.
 pub const IPSI: usize = 3;
-/// Forward velocity index.
-pub const IVX: usize = 4;
-/// Lateral velocity index.
-pub const IVY: usize = 5;
+/// Common-mode log gain index.
+pub const IC: usize = 4;
+/// Forward speed index.
+pub const IV: usize = 5;
 
 /// Filter state and covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,15 +97,15 @@ impl Ekf {
         self.P = B;
     }
 
-    /// Scalar update with innovation `nu`, Jacobian row `h` over `(x, y, z, yaw)`, variance `r`,
-    /// gated at `nu² / S > gate`. `dx` accumulates the correction (for the linearised innovation
-    /// of later channels of the same frame).
-    pub fn update4(&mut self, nu: f32, h: &[f32; 4], r: f32, gate: f32) -> Update {
+    /// Scalar update with innovation `nu`, Jacobian row over `(x, y, z, yaw)` = `h` and `1` for
+    /// the common log gain `c` (it enters every log amplitude with unit weight), variance `r`,
+    /// gated at `nu² / S > gate`.
+    pub fn update_ln(&mut self, nu: f32, h: &[f32; 4], r: f32, gate: f32) -> Update {
         let mut pht = [0.0f32; N];
         for (row, out) in self.P.iter().zip(pht.iter_mut()) {
-            *out = row[0] * h[0] + row[1] * h[1] + row[2] * h[2] + row[3] * h[3];
+            *out = row[0] * h[0] + row[1] * h[1] + row[2] * h[2] + row[3] * h[3] + row[4];
         }
-        let s = h[0] * pht[0] + h[1] * pht[1] + h[2] * pht[2] + h[3] * pht[3] + r;
+        let s = h[0] * pht[0] + h[1] * pht[1] + h[2] * pht[2] + h[3] * pht[3] + pht[4] + r;
         if !(s > 0.0) || !s.is_finite() {
             return Update::Degenerate;
         }

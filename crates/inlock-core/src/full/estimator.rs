@@ -4,7 +4,7 @@
 //! innovation gating, and loss / recovery handling with a multi-start re-initialisation.
 
 use super::config::{FullConfig, ModelCalibration};
-use super::ekf::{Ekf, GEntry, IPSI, IVX, IVY, IX, IY, IZ, N, Update};
+use super::ekf::{Ekf, GEntry, IC, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::TiltFilter;
@@ -155,13 +155,13 @@ impl FullEstimator {
         };
         self.last_imu_us = Some(s.t_us);
         self.imu_seen = true;
-        let (vx, vy) = if self.initialised {
-            (self.ekf.x[IVX], self.ekf.x[IVY])
-        } else {
-            (0.0, 0.0)
-        };
         let wz = s.gyro_rad_s[2];
         self.last_gyro_z = wz;
+        let [vx, vy] = if self.initialised {
+            self.body_velocity(wz)
+        } else {
+            [0.0, 0.0]
+        };
         let kin = [self.fwd_accel_m_s2 - wz * vy, wz * vx, 0.0];
         let rate = self.tilt.update(
             s.gyro_rad_s,
@@ -177,6 +177,12 @@ impl FullEstimator {
         h
     }
 
+    /// Velocity of PD A in the robot frame (forward, left) at yaw rate `rate`, m/s.
+    fn body_velocity(&self, rate: f32) -> [f32; 2] {
+        let o = self.cfg.mount_offset_m;
+        [self.ekf.x[IV] - rate * o[1], rate * o[0]]
+    }
+
     fn tilt_rotation(&self) -> [[f32; 3]; 3] {
         self.frame_tilt_r
     }
@@ -187,6 +193,7 @@ impl FullEstimator {
         let floor2 = self.cfg.model_noise_ln * self.cfg.model_noise_ln;
         let rel2 = self.cal.noise_rel * self.cal.noise_rel;
         let abs2 = self.cal.noise_abs_v * self.cal.noise_abs_v;
+        let off2 = self.cfg.offset_uncertainty_v * self.cfg.offset_uncertainty_v;
         let scale = self.cfg.noise_scale.max(0.1);
         for j in 0..PD_COUNT {
             for i in 0..n {
@@ -206,7 +213,7 @@ impl FullEstimator {
                     self.stats.channels_dark += 1;
                     continue;
                 }
-                let var = rel2 + abs2 / (vc * vc) + floor2;
+                let var = rel2 + (abs2 + off2) / (vc * vc) + floor2;
                 m.v[j][i] = vc;
                 m.var[j][i] = scale * scale * var;
             }
@@ -216,7 +223,16 @@ impl FullEstimator {
 
     fn try_init(&mut self, m: &Meas) -> bool {
         let tilt = self.tilt_rotation();
-        let Some((p, rms)) = multistart(&self.pre, m, &tilt) else {
+        // After a loss the gain drift is still what it was: solve with it removed.
+        let c0 = if self.stats.inits > 0 { self.ekf.x[IC] } else { 0.0 };
+        let mut mc = *m;
+        if c0 != 0.0 {
+            let k = libm::expf(-c0);
+            for v in mc.v.iter_mut().flatten() {
+                *v *= k;
+            }
+        }
+        let Some((p, rms)) = multistart(&self.pre, &mc, &tilt) else {
             return false;
         };
         if !(rms <= self.cfg.init_max_rms) {
@@ -226,13 +242,14 @@ impl FullEstimator {
         let (s, c) = libm::sincosf(p[3]);
         self.cs = [c, s];
         self.ekf = Ekf::new(
-            [p[0], p[1], p[2], p[3], 0.0, 0.0],
+            [p[0], p[1], p[2], p[3], c0, 0.0],
             [
                 0.05 * 0.05,
                 0.05 * 0.05,
+                // An unknown gain reads as a height error of about h · drift / 2.
+                0.1 * 0.1,
                 0.05 * 0.05,
-                0.05 * 0.05,
-                vs * vs,
+                self.cfg.gain_drift_std * self.cfg.gain_drift_std + 1e-6,
                 vs * vs,
             ],
         );
@@ -255,7 +272,9 @@ impl FullEstimator {
         let (s, c) = libm::sincosf(psi_mid);
         self.cs = rotate_cs([c, s], 0.5 * dpsi);
         let t = self.frame_tilt_r;
-        let (vx, vy) = (x[IVX], x[IVY]);
+        let rate = if self.imu_dt_accum_s > 0.0 { dpsi / self.imu_dt_accum_s } else { 0.0 };
+        let o = self.cfg.mount_offset_m;
+        let (vx, vy) = (x[IV] - rate * o[1], rate * o[0]);
         let w = [
             t[0][0] * vx + t[0][1] * vy,
             t[1][0] * vx + t[1][1] * vy,
@@ -265,6 +284,9 @@ impl FullEstimator {
         x[IY] += dt * (s * w[0] + c * w[1]);
         x[IZ] += dt * w[2];
         x[IPSI] = wrap(x[IPSI] + dpsi);
+        let tau = self.cfg.gain_drift_tau_s.max(0.1);
+        let decay = dt / tau;
+        x[IC] -= decay * x[IC];
         let g = [
             GEntry {
                 i: IX as u8,
@@ -273,13 +295,8 @@ impl FullEstimator {
             },
             GEntry {
                 i: IX as u8,
-                k: IVX as u8,
+                k: IV as u8,
                 g: dt * (c * t[0][0] - s * t[1][0]),
-            },
-            GEntry {
-                i: IX as u8,
-                k: IVY as u8,
-                g: dt * (c * t[0][1] - s * t[1][1]),
             },
             GEntry {
                 i: IY as u8,
@@ -288,23 +305,18 @@ impl FullEstimator {
             },
             GEntry {
                 i: IY as u8,
-                k: IVX as u8,
+                k: IV as u8,
                 g: dt * (s * t[0][0] + c * t[1][0]),
             },
             GEntry {
-                i: IY as u8,
-                k: IVY as u8,
-                g: dt * (s * t[0][1] + c * t[1][1]),
-            },
-            GEntry {
                 i: IZ as u8,
-                k: IVX as u8,
+                k: IV as u8,
                 g: dt * t[2][0],
             },
             GEntry {
-                i: IZ as u8,
-                k: IVY as u8,
-                g: dt * t[2][1],
+                i: IC as u8,
+                k: IC as u8,
+                g: -decay,
             },
         ];
         let c = &self.cfg;
@@ -318,8 +330,8 @@ impl FullEstimator {
             c.position_noise_m * c.position_noise_m * dt,
             c.height_noise_m * c.height_noise_m * dt,
             yaw_q * dt,
+            2.0 * c.gain_drift_std * c.gain_drift_std * decay,
             c.accel_noise_m_s2 * c.accel_noise_m_s2 * dt,
-            c.lateral_accel_noise_m_s2 * c.lateral_accel_noise_m_s2 * dt,
         ];
         self.ekf.propagate(&g, &q);
         self.yaw_accum_rad = 0.0;
@@ -332,7 +344,7 @@ impl FullEstimator {
         let tilt = self.tilt_rotation();
         let r = compose(c, s, &tilt);
         // World velocity for the per-LED measurement-time offsets.
-        let vb = [x0[IVX], x0[IVY], 0.0];
+        let vb = self.body_velocity(self.last_gyro_z);
         let vw = [
             r[0][0] * vb[0] + r[0][1] * vb[1],
             r[1][0] * vb[0] + r[1][1] * vb[1],
@@ -364,7 +376,7 @@ impl FullEstimator {
                 ];
                 let nu = cj.residual(m.v[j][i])
                     - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
-                match self.ekf.update4(nu, &h, var, self.cfg.gate_nis) {
+                match self.ekf.update_ln(nu, &h, var, self.cfg.gate_nis) {
                     Update::Used => used += 1,
                     Update::Gated => {
                         gated += 1;
@@ -422,7 +434,7 @@ impl FullEstimator {
                 health.insert(Health::COASTING);
             }
         } else {
-            let vx_before = self.ekf.x[IVX];
+            let vx_before = self.ekf.x[IV];
             self.last_dt_s = dt;
             self.predict(dt);
             let (used, gated) = self.update(&m, &mut health);
@@ -438,7 +450,7 @@ impl FullEstimator {
                 self.bad_frames = 0;
             }
             if dt > 0.0 {
-                let a = (self.ekf.x[IVX] - vx_before) / dt;
+                let a = (self.ekf.x[IV] - vx_before) / dt;
                 self.fwd_accel_m_s2 = 0.8 * self.fwd_accel_m_s2 + 0.2 * a.clamp(-3.0, 3.0);
             }
             if !self.ekf.finite()
@@ -492,7 +504,7 @@ impl FullEstimator {
         Estimate {
             t_us,
             position_m: [x[IX], x[IY], x[IZ]],
-            velocity_body_m_s: [x[IVX], x[IVY]],
+            velocity_body_m_s: self.body_velocity(self.last_gyro_z),
             q_wxyz: q,
             position_cov_m2: cov,
             yaw_var_rad2: p[IPSI][IPSI],

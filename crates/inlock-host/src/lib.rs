@@ -2,10 +2,15 @@
 //! `std::io::Read`, recording them to MCAP, reading recordings back, re-estimating and
 //! exporting. The `inlock` command (src/main.rs) is a thin layer over these modules.
 
+pub mod attitude;
+pub mod export;
 pub mod reader;
+pub mod record;
 pub mod recording;
+pub mod replay;
 pub mod ros2;
 pub mod scan;
+pub mod serial;
 
 pub use reader::{Event, FrameReader, LinkStats};
 pub use recording::{GroundTruth, Recording, RecordingError, RecordingMeta, RecordingWriter};

@@ -1,0 +1,103 @@
+//! Re-running the estimator on a recording's raw frames and comparing with the device.
+
+use inlock_core::{Estimate, Estimator, Input};
+use inlock_wire::{DeviceMsg, EstimateMsg};
+
+use crate::recording::Recording;
+
+/// One host estimate and the receive time of the optical frame it followed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Replayed {
+    /// Receive time of the optical frame, ns.
+    pub receive_time_ns: u64,
+    /// The estimate.
+    pub estimate: Estimate,
+}
+
+/// Runs `est` over the recording's inputs in arrival order.
+pub fn run(rec: &Recording, est: &mut Estimator) -> Vec<Replayed> {
+    let mut out = Vec::new();
+    for f in rec.frames() {
+        let input = match &f.frame.msg {
+            DeviceMsg::Imu(m) => Input::Imu((*m).into()),
+            DeviceMsg::Optical(m) => Input::Optical((*m).into()),
+            _ => continue,
+        };
+        if let Some(estimate) = est.push(&input) {
+            out.push(Replayed {
+                receive_time_ns: f.receive_time_ns,
+                estimate,
+            });
+        }
+    }
+    out
+}
+
+/// Bit patterns of every field, so NaN == NaN and -0 != +0 (bit identity, not closeness).
+fn bits(e: &EstimateMsg) -> Vec<u32> {
+    let mut v = Vec::with_capacity(24);
+    v.extend(e.position_m.iter().map(|x| x.to_bits()));
+    v.extend(e.velocity_body_m_s.iter().map(|x| x.to_bits()));
+    v.extend(e.q_wxyz.iter().map(|x| x.to_bits()));
+    v.extend(e.position_cov_m2.iter().map(|x| x.to_bits()));
+    v.push(e.yaw_var_rad2.to_bits());
+    v.push(e.health);
+    v
+}
+
+/// How host and device estimates compare.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Comparison {
+    /// Device estimates in the recording.
+    pub device: usize,
+    /// Host estimates.
+    pub host: usize,
+    /// Pairs (same index) that are bit-identical, time included.
+    pub identical: usize,
+    /// Pairs that differ.
+    pub differing: usize,
+    /// Index, time and a description of the first few differences.
+    pub first_differences: Vec<(usize, u64, String)>,
+    /// Largest |host − device| position difference over the pairs, m.
+    pub max_position_diff_m: f64,
+}
+
+/// Compares host estimates with the device's, pair by pair in order.
+pub fn compare(device: &[Estimate], host: &[Replayed]) -> Comparison {
+    let mut c = Comparison {
+        device: device.len(),
+        host: host.len(),
+        ..Comparison::default()
+    };
+    for (i, (d, h)) in device.iter().zip(host).enumerate() {
+        let dm = EstimateMsg::from(*d);
+        let hm = EstimateMsg::from(h.estimate);
+        let dp = (0..3)
+            .map(|k| f64::from(dm.position_m[k]) - f64::from(hm.position_m[k]))
+            .map(f64::abs)
+            .fold(0.0, f64::max);
+        if dp.is_finite() {
+            c.max_position_diff_m = c.max_position_diff_m.max(dp);
+        }
+        if dm.t_us == hm.t_us && bits(&dm) == bits(&hm) {
+            c.identical += 1;
+        } else {
+            c.differing += 1;
+            if c.first_differences.len() < 5 {
+                let what = if dm.t_us != hm.t_us {
+                    format!(
+                        "time {} µs on the device, {} µs on the host",
+                        dm.t_us, hm.t_us
+                    )
+                } else {
+                    format!(
+                        "device position {:?} health {:#x}, host position {:?} health {:#x}",
+                        dm.position_m, dm.health, hm.position_m, hm.health
+                    )
+                };
+                c.first_differences.push((i, dm.t_us, what));
+            }
+        }
+    }
+    c
+}

@@ -1,0 +1,115 @@
+//! Serial ports: listing with the likely device marked, choosing one automatically, opening.
+
+use std::io;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use inlock_wire::{TEENSY_USB_PID, TEENSY_USB_VID};
+use serialport::{SerialPortInfo, SerialPortType, TTYPort};
+
+/// How likely a port is to be an InLock device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Likelihood {
+    /// Not a USB port, or an unknown USB device.
+    Unlikely,
+    /// A common USB-serial bridge (FTDI, Silicon Labs CP210x, WCH CH340, Prolific) on which a
+    /// Teensy's UART may be wired.
+    UsbSerial,
+    /// A Teensy in serial mode (PJRC 16C0:0483).
+    Teensy,
+}
+
+/// Common USB-serial bridge IDs (vendor, product, name).
+pub const USB_SERIAL_IDS: [(u16, u16, &str); 6] = [
+    (0x0403, 0x6001, "FTDI FT232R"),
+    (0x0403, 0x6015, "FTDI FT231X"),
+    (0x10C4, 0xEA60, "Silicon Labs CP210x"),
+    (0x1A86, 0x7523, "WCH CH340"),
+    (0x1A86, 0x55D4, "WCH CH9102"),
+    (0x067B, 0x2303, "Prolific PL2303"),
+];
+
+/// Classifies a port by its USB IDs.
+pub fn likelihood(info: &SerialPortInfo) -> Likelihood {
+    match &info.port_type {
+        SerialPortType::UsbPort(u) if u.vid == TEENSY_USB_VID && u.pid == TEENSY_USB_PID => {
+            Likelihood::Teensy
+        }
+        SerialPortType::UsbPort(u)
+            if USB_SERIAL_IDS
+                .iter()
+                .any(|(v, p, _)| *v == u.vid && *p == u.pid) =>
+        {
+            Likelihood::UsbSerial
+        }
+        _ => Likelihood::Unlikely,
+    }
+}
+
+/// One line describing a port.
+pub fn describe(info: &SerialPortInfo) -> String {
+    let kind = match &info.port_type {
+        SerialPortType::UsbPort(u) => {
+            let mut s = format!("USB {:04x}:{:04x}", u.vid, u.pid);
+            for part in [&u.manufacturer, &u.product, &u.serial_number]
+                .into_iter()
+                .flatten()
+            {
+                s.push(' ');
+                s.push_str(part);
+            }
+            s
+        }
+        SerialPortType::PciPort => "PCI".to_string(),
+        SerialPortType::BluetoothPort => "Bluetooth".to_string(),
+        SerialPortType::Unknown => "unknown".to_string(),
+    };
+    let mark = match likelihood(info) {
+        Likelihood::Teensy => "  <- likely InLock device (Teensy serial)",
+        Likelihood::UsbSerial => "  <- possible InLock device (USB-serial bridge)",
+        Likelihood::Unlikely => "",
+    };
+    format!("{}  {}{}", info.port_name, kind, mark)
+}
+
+/// The serial ports the system knows, most likely device first.
+pub fn list() -> io::Result<Vec<SerialPortInfo>> {
+    let mut ports = serialport::available_ports().map_err(io::Error::other)?;
+    ports.sort_by(|a, b| {
+        likelihood(b)
+            .cmp(&likelihood(a))
+            .then(a.port_name.cmp(&b.port_name))
+    });
+    Ok(ports)
+}
+
+/// Picks the port for `--port auto`: the only Teensy, else the only USB-serial bridge.
+pub fn auto_port() -> Result<PathBuf, String> {
+    let ports = list().map_err(|e| format!("cannot list serial ports: {e}"))?;
+    for level in [Likelihood::Teensy, Likelihood::UsbSerial] {
+        let found: Vec<&SerialPortInfo> = ports.iter().filter(|p| likelihood(p) == level).collect();
+        match found.len() {
+            0 => continue,
+            1 => return Ok(PathBuf::from(&found[0].port_name)),
+            _ => {
+                let names: Vec<&str> = found.iter().map(|p| p.port_name.as_str()).collect();
+                return Err(format!(
+                    "several candidate ports ({}); choose one with --port",
+                    names.join(", ")
+                ));
+            }
+        }
+    }
+    Err(format!(
+        "no Teensy ({TEENSY_USB_VID:04x}:{TEENSY_USB_PID:04x}) or USB-serial port found; `inlock ports` lists {} port(s)",
+        ports.len()
+    ))
+}
+
+/// Opens `path` raw at `baud` with a read timeout, so a reader can notice Ctrl-C and unplugs.
+pub fn open(path: &std::path::Path, baud: u32, timeout: Duration) -> io::Result<TTYPort> {
+    serialport::new(path.to_string_lossy(), baud)
+        .timeout(timeout)
+        .open_native()
+        .map_err(io::Error::from)
+}

@@ -6,6 +6,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod calibrate;
+pub mod compare;
 pub mod eval;
 pub mod math;
 pub mod optimize;

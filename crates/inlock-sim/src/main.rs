@@ -164,6 +164,8 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Paper mode against full mode on identical runs: heights × speeds × occlusion, one row per cell (issue 8).
+    Compare(inlock_sim::compare::CompareArgs),
     /// Search the LED2 tilt and the photodiode leg lengths for a height range and an area,
     /// scored by the one-frame Cramér–Rao bound; prints the optimum beside the paper's default.
     Optimize {
@@ -588,6 +590,7 @@ fn main() -> Result<()> {
                 rayon::current_num_threads()
             );
         }
+        Cmd::Compare(a) => inlock_sim::compare::run_cli(&a)?,
         Cmd::Optimize {
             scenario,
             height_min,

@@ -83,7 +83,7 @@ pub fn write_recording(
         calibration_toml: opt.calibration_toml.clone(),
         scenario_toml: Some(sc.source_toml.clone()),
     };
-    let mut w = RecordingWriter::create(path, &meta)
+    let mut w = RecordingWriter::create_at(path, &meta, opt.created_unix_ns)
         .with_context(|| format!("creating {}", path.display()))?;
     let mut link = Link {
         ns_per_byte: 10_000_000_000 / u64::from(sc.link.baud),

@@ -1,0 +1,152 @@
+//! Malformed scenarios are refused with the file, the key and what was expected; overrides
+//! apply by dotted path.
+
+use std::path::{Path, PathBuf};
+
+use inlock_sim::scenario::{Scenario, ScenarioError};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn default_text() -> String {
+    std::fs::read_to_string(repo().join("data/scenarios/default.toml")).expect("default.toml")
+}
+
+fn load_str(text: &str) -> Result<Scenario, ScenarioError> {
+    Scenario::from_toml_str(text, "bad.toml", Path::new("."), &[])
+}
+
+#[test]
+fn shipped_scenarios_load() {
+    for name in ["default", "model-check", "calibration"] {
+        let p = repo().join(format!("data/scenarios/{name}.toml"));
+        let sc = Scenario::load(&p, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(sc.name, name);
+    }
+}
+
+#[test]
+fn wrong_type_names_file_key_and_expectation() {
+    let text = default_text().replace("height_m = 2.0", "height_m = \"two\"");
+    let e = load_str(&text).expect_err("must be refused").to_string();
+    assert!(e.contains("bad.toml"), "{e}");
+    assert!(e.contains("receiver.height_m"), "{e}");
+    assert!(e.contains("f64") || e.contains("float"), "{e}");
+}
+
+#[test]
+fn unknown_key_is_refused_by_name() {
+    let text = default_text().replace("adc_bits = 12", "adc_bits = 12\nadc_bitz = 3");
+    let e = load_str(&text).expect_err("must be refused").to_string();
+    assert!(e.contains("bad.toml") && e.contains("adc_bitz"), "{e}");
+    assert!(e.contains("optics"), "{e}");
+}
+
+#[test]
+fn missing_key_is_named() {
+    let text = default_text().replace("cruise_speed_m_s = 0.2", "");
+    let e = load_str(&text).expect_err("must be refused").to_string();
+    assert!(e.contains("cruise_speed_m_s"), "{e}");
+}
+
+#[test]
+fn out_of_range_value_names_key_and_range() {
+    let text = default_text().replace(
+        "sigma_rad = 0.3                   # paper: diffuser",
+        "sigma_rad = -0.3 # diffuser",
+    );
+    let e = load_str(&text).expect_err("must be refused").to_string();
+    assert!(
+        e.contains("beacon.leds.0.sigma_rad") && e.contains("> 0"),
+        "{e}"
+    );
+    let e = load_str(&default_text().replace("adc_full_scale_v = 3.3", "adc_full_scale_v = 0"))
+        .expect_err("must be refused")
+        .to_string();
+    assert!(e.contains("optics.adc_full_scale_v"), "{e}");
+}
+
+#[test]
+fn unknown_trajectory_kind_is_refused() {
+    let text = default_text().replace("kind = \"figure_eight\"", "kind = \"spiral\"");
+    let e = load_str(&text).expect_err("must be refused").to_string();
+    assert!(e.contains("trajectory") && e.contains("spiral"), "{e}");
+}
+
+#[test]
+fn syntax_error_names_the_file_and_line() {
+    let e = load_str("name = \"x\"\nseed = [1,\n").expect_err("must be refused");
+    assert!(matches!(e, ScenarioError::Syntax { .. }), "{e:?}");
+    let e = e.to_string();
+    assert!(e.contains("bad.toml") && e.contains("line"), "{e}");
+}
+
+#[test]
+fn overrides_apply_by_dotted_path_and_are_checked() {
+    let p = repo().join("data/scenarios/default.toml");
+    let sc = Scenario::load(
+        &p,
+        &[
+            "receiver.height_m=2.5".into(),
+            "beacon.leds.1.tilt_rad=0.4".into(),
+            "optics.multiplexing=false".into(),
+            "trajectory.center_m=[0.1, 0.9]".into(),
+        ],
+    )
+    .expect("overrides");
+    assert_eq!(sc.receiver.height_m, 2.5);
+    assert_eq!(sc.beacon.leds[1].tilt_rad, 0.4);
+    assert!(!sc.optics.multiplexing);
+    assert!(
+        sc.source_toml.contains("2.5"),
+        "the stored scenario carries the override"
+    );
+    match Scenario::load(&p, &["receiver.heigth_m=2.5".into()]) {
+        Err(e) => assert!(e.to_string().contains("heigth_m"), "{e}"),
+        Ok(_) => panic!("a misspelt override key must be refused"),
+    }
+    match Scenario::load(&p, &["beacon.leds.5.tilt_rad=0.1".into()]) {
+        Err(ScenarioError::Override { reason, .. }) => {
+            assert!(reason.contains("out of range"), "{reason}")
+        }
+        other => panic!("expected an override error, got {other:?}"),
+    }
+    match Scenario::load(&p, &["receiver.height_m".into()]) {
+        Err(ScenarioError::Override { reason, .. }) => {
+            assert!(reason.contains("KEY=VALUE"), "{reason}")
+        }
+        other => panic!("expected an override error, got {other:?}"),
+    }
+}
+
+#[test]
+fn cli_refuses_a_malformed_scenario_with_file_and_key() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("broken.toml");
+    std::fs::write(
+        &bad,
+        default_text().replace(
+            "rate_hz = 100.0                              # IMU",
+            "rate_hz = true # IMU",
+        ),
+    )
+    .expect("write");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+        .args(["run", "--scenario"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path().join("x.mcap"))
+        .output()
+        .expect("run the binary");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("broken.toml") && err.contains("imu.rate_hz"),
+        "{err}"
+    );
+    assert!(
+        !dir.path().join("x.mcap").exists(),
+        "no output on a bad scenario"
+    );
+}

@@ -626,7 +626,14 @@ mod with_core {
         let cal = Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0)
             .expect("model calibration");
         let hash = config_hash(&cfg);
-        assert_ne!(hash, 0, "the paper configuration fits a SetConfig frame");
+        assert_ne!(hash, 0, "the paper configuration encodes");
+        let mut big = [0u8; 1024];
+        let len = postcard::to_slice(&cfg, &mut big).unwrap().len();
+        assert!(
+            len <= inlock_wire::SET_CONFIG_MAX,
+            "Config is {len} postcard bytes, SetConfig carries {}",
+            inlock_wire::SET_CONFIG_MAX
+        );
         let mut app = App::new(CoreFilter::new(&cfg, cal), Sink::default(), 0, hash, 2);
         let mut other = cfg.clone();
         other.height_m += 0.5;

@@ -91,7 +91,9 @@ impl Filter for CoreFilter {
 
 /// FNV-1a hash of the postcard form of `cfg` (what `Hello` reports); 0 if it does not encode.
 pub fn config_hash(cfg: &inlock_core::Config) -> u32 {
-    let mut buf = [0u8; inlock_wire::SET_CONFIG_MAX];
+    // Larger than a SetConfig payload: the hash must exist even for a configuration the host
+    // could not send.
+    let mut buf = [0u8; 1024];
     match postcard::to_slice(cfg, &mut buf) {
         Ok(bytes) => crate::link::fnv1a32(bytes),
         Err(_) => 0,

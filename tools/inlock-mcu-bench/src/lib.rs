@@ -1,0 +1,468 @@
+//! The host side of the Cortex-M4 estimator benchmark.
+//!
+//! 1. [`encode_inputs`] writes the configuration, calibration and inputs in the little-endian
+//!    record format the QEMU harness (`firmware/qemu-bench`) reads by semihosting.
+//! 2. [`run_qemu`] runs the harness on `qemu-system-arm -M mps2-an386 -icount shift=0`.
+//! 3. [`parse_output`] reads its estimates and SysTick counts; [`host_estimates`] runs the same
+//!    inputs through `inlock-core` on this machine; [`compare`] checks them bit for bit.
+//! 4. [`Figures`] turns the counts into instructions per optical step.
+//!
+//! Bit identity holds because both builds do the same IEEE-754 single-precision operations in
+//! the same order: `inlock-core` uses libm for every transcendental, Rust never contracts
+//! `a * b + c` into a fused multiply-add, and the soft-float routines on the M4 round exactly
+//! like SSE on x86_64.
+
+use anyhow::{Context, Result, bail, ensure};
+use inlock_core::{Calibration, Config, Estimate, Estimator, Health, Input};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// First bytes of the input file.
+pub const MAGIC: &[u8; 8] = b"ILBENCH1";
+/// Input file name the harness opens (relative to QEMU's working directory).
+pub const INPUT_FILE: &str = "mcu-bench-input.bin";
+/// Output file name the harness writes.
+pub const OUTPUT_FILE: &str = "mcu-bench-output.txt";
+/// Instructions per SysTick tick under `-icount shift=0` on mps2-an386 (25 MHz SysTick, 1 ns per
+/// instruction); checked against the harness's calibration loop on every run.
+pub const NOMINAL_INSNS_PER_TICK: f64 = 40.0;
+
+/// The serialised input: header, postcard configuration and calibration, then one record per
+/// input (tag 1: IMU, `t_us` u64 + gyro 3×f32 + accel 3×f32; tag 2: optical, `t_us` u64 +
+/// `led_count` u8 + 9×f32 `amplitude_v[pd][led]` row-major).
+pub fn encode_inputs(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(64 + inputs.len() * 46);
+    out.extend_from_slice(MAGIC);
+    for (what, bytes) in [
+        ("configuration", postcard_bytes(cfg)?),
+        ("calibration", postcard_bytes(cal)?),
+    ] {
+        ensure!(
+            bytes.len() <= 2048,
+            "{what} is {} postcard bytes; the harness reads up to 2048",
+            bytes.len()
+        );
+        out.extend_from_slice(&(bytes.len() as u32).to_le_bytes());
+        out.extend_from_slice(&bytes);
+    }
+    out.extend_from_slice(
+        &u32::try_from(inputs.len())
+            .context("too many inputs")?
+            .to_le_bytes(),
+    );
+    for input in inputs {
+        match input {
+            Input::Imu(s) => {
+                out.push(1);
+                out.extend_from_slice(&s.t_us.to_le_bytes());
+                for v in s.gyro_rad_s.iter().chain(s.accel_m_s2.iter()) {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            Input::Optical(f) => {
+                out.push(2);
+                out.extend_from_slice(&f.t_us.to_le_bytes());
+                out.push(f.led_count);
+                for v in f.amplitude_v.iter().flatten() {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn postcard_bytes<T: serde::Serialize>(value: &T) -> Result<Vec<u8>> {
+    let mut buf = vec![0u8; 4096];
+    let n = postcard::to_slice(value, &mut buf)
+        .context("postcard encoding")?
+        .len();
+    buf.truncate(n);
+    Ok(buf)
+}
+
+/// One estimate as the harness printed it, with its cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct McuStep {
+    /// The estimate, rebuilt bit for bit from the printed words.
+    pub estimate: Estimate,
+    /// SysTick ticks of `push_optical`.
+    pub optical_ticks: u32,
+    /// SysTick ticks of the `push_imu` calls since the previous optical frame.
+    pub imu_ticks: u32,
+    /// Number of those IMU samples.
+    pub imu_samples: u32,
+}
+
+/// Everything the harness wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct McuRun {
+    /// Instructions of the calibration loop.
+    pub cal_insns: u32,
+    /// Ticks the calibration loop took.
+    pub cal_ticks: u32,
+    /// Ticks of an empty measurement (two SysTick reads).
+    pub overhead_ticks: u32,
+    /// One entry per optical frame.
+    pub steps: Vec<McuStep>,
+    /// Peak stack use of the harness, bytes.
+    pub stack_peak_bytes: u32,
+}
+
+fn word(s: &str, what: &str) -> Result<u32> {
+    u32::from_str_radix(s, 16).with_context(|| format!("{what}: `{s}` is not a hex word"))
+}
+
+/// Parses the harness output (format in `firmware/qemu-bench/src/main.rs`).
+pub fn parse_output(text: &str) -> Result<McuRun> {
+    let mut run = McuRun {
+        cal_insns: 0,
+        cal_ticks: 0,
+        overhead_ticks: 0,
+        steps: Vec::new(),
+        stack_peak_bytes: 0,
+    };
+    let mut ended = false;
+    for (i, line) in text.lines().enumerate() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let at = || format!("harness output line {}", i + 1);
+        match f.first().copied() {
+            Some("CAL") if f.len() == 4 => {
+                run.cal_insns = f[1].parse().with_context(at)?;
+                run.cal_ticks = f[2].parse().with_context(at)?;
+                run.overhead_ticks = f[3].parse().with_context(at)?;
+            }
+            Some("E") if f.len() == 25 => {
+                let mut w = [0f32; 19];
+                for (k, v) in w.iter_mut().enumerate() {
+                    *v = f32::from_bits(word(f[2 + k], &at())?);
+                }
+                let estimate = Estimate {
+                    t_us: f[1].parse().with_context(at)?,
+                    position_m: [w[0], w[1], w[2]],
+                    velocity_body_m_s: [w[3], w[4]],
+                    q_wxyz: [w[5], w[6], w[7], w[8]],
+                    position_cov_m2: w[9..18].try_into().expect("9 words"),
+                    yaw_var_rad2: w[18],
+                    health: Health(word(f[21], &at())?),
+                };
+                run.steps.push(McuStep {
+                    estimate,
+                    optical_ticks: f[22].parse().with_context(at)?,
+                    imu_ticks: f[23].parse().with_context(at)?,
+                    imu_samples: f[24].parse().with_context(at)?,
+                });
+            }
+            Some("END") if f.len() == 3 => {
+                let n: usize = f[1].parse().with_context(at)?;
+                ensure!(
+                    n == run.steps.len(),
+                    "harness reports {n} estimates, printed {}",
+                    run.steps.len()
+                );
+                run.stack_peak_bytes = f[2].parse().with_context(at)?;
+                ended = true;
+            }
+            Some("ERROR") | Some("PANIC") => bail!("the harness failed: {line}"),
+            _ => bail!("{}: unexpected `{line}`", at()),
+        }
+    }
+    ensure!(
+        ended,
+        "the harness output has no END line (it stopped early)"
+    );
+    ensure!(
+        run.cal_ticks > 0,
+        "the harness output has no calibration line"
+    );
+    Ok(run)
+}
+
+/// Runs the harness ELF under QEMU in `dir` (which holds [`INPUT_FILE`]); returns its output.
+pub fn run_qemu(qemu: &Path, harness: &Path, dir: &Path, timeout: Duration) -> Result<String> {
+    let mut child = std::process::Command::new(qemu)
+        .args([
+            "-M",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+        ])
+        .args([
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-icount",
+            "shift=0",
+            "-kernel",
+        ])
+        .arg(harness)
+        .current_dir(dir)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot start {}", qemu.display()))?;
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if started.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!("QEMU did not finish within {} s", timeout.as_secs());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let out = child.wait_with_output()?;
+    let output_path = dir.join(OUTPUT_FILE);
+    let text = std::fs::read_to_string(&output_path).unwrap_or_default();
+    if !status.success() {
+        bail!(
+            "QEMU exited with {status}; harness output: {}; stderr: {}",
+            text.lines().last().unwrap_or("(none)"),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    ensure!(
+        !text.is_empty(),
+        "QEMU ran but {} is empty",
+        output_path.display()
+    );
+    Ok(text)
+}
+
+/// The estimates of `inputs` computed on this machine.
+pub fn host_estimates(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Vec<Estimate> {
+    let mut est = Estimator::new(cfg, cal);
+    inputs.iter().filter_map(|i| est.push(i)).collect()
+}
+
+/// The first difference between the two runs, if any (bits of every float, health, time).
+pub fn compare(host: &[Estimate], mcu: &[Estimate]) -> Option<String> {
+    if host.len() != mcu.len() {
+        return Some(format!(
+            "{} estimates on the host, {} on the MCU",
+            host.len(),
+            mcu.len()
+        ));
+    }
+    for (i, (h, m)) in host.iter().zip(mcu).enumerate() {
+        let bits = |e: &Estimate| -> Vec<u32> {
+            e.position_m
+                .iter()
+                .chain(&e.velocity_body_m_s)
+                .chain(&e.q_wxyz)
+                .chain(&e.position_cov_m2)
+                .chain(std::iter::once(&e.yaw_var_rad2))
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        if h.t_us != m.t_us || h.health != m.health || bits(h) != bits(m) {
+            return Some(format!(
+                "estimate {i} (t = {} µs) differs:\n host {h:?}\n mcu  {m:?}",
+                h.t_us
+            ));
+        }
+    }
+    None
+}
+
+/// The figures a run gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Figures {
+    /// Instructions per SysTick tick measured by the calibration loop.
+    pub insns_per_tick: f64,
+    /// Optical steps measured.
+    pub steps: usize,
+    /// Mean instructions per optical step, its IMU samples included.
+    pub per_step_mean: f64,
+    /// Largest such step.
+    pub per_step_max: f64,
+    /// Mean instructions of `push_optical` alone.
+    pub optical_mean: f64,
+    /// Mean instructions of one `push_imu`.
+    pub imu_mean: f64,
+}
+
+impl Figures {
+    /// Instructions from ticks, less the measurement overhead (one per timed call).
+    pub fn from_run(run: &McuRun) -> Result<Figures> {
+        ensure!(!run.steps.is_empty(), "no optical step was measured");
+        let k = f64::from(run.cal_insns)
+            / f64::from(run.cal_ticks.saturating_sub(run.overhead_ticks).max(1));
+        let oh = f64::from(run.overhead_ticks);
+        let insns =
+            |ticks: u32, calls: u32| (f64::from(ticks) - oh * f64::from(calls)).max(0.0) * k;
+        let per_step: Vec<f64> = run
+            .steps
+            .iter()
+            .map(|s| insns(s.optical_ticks, 1) + insns(s.imu_ticks, s.imu_samples))
+            .collect();
+        let n = per_step.len() as f64;
+        let imu_calls: u32 = run.steps.iter().map(|s| s.imu_samples).sum();
+        let imu_total: f64 = run
+            .steps
+            .iter()
+            .map(|s| insns(s.imu_ticks, s.imu_samples))
+            .sum();
+        Ok(Figures {
+            insns_per_tick: k,
+            steps: per_step.len(),
+            per_step_mean: per_step.iter().sum::<f64>() / n,
+            per_step_max: per_step.iter().copied().fold(0.0, f64::max),
+            optical_mean: run
+                .steps
+                .iter()
+                .map(|s| insns(s.optical_ticks, 1))
+                .sum::<f64>()
+                / n,
+            imu_mean: if imu_calls == 0 {
+                0.0
+            } else {
+                imu_total / f64::from(imu_calls)
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use inlock_core::{ImuSample, OpticalFrame};
+
+    fn setup() -> (Config, Calibration) {
+        let cfg = Config::paper_default();
+        let cal =
+            Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0).unwrap();
+        (cfg, cal)
+    }
+
+    #[test]
+    fn input_file_layout() {
+        let (cfg, cal) = setup();
+        let inputs = [
+            Input::Imu(ImuSample {
+                t_us: 7,
+                gyro_rad_s: [1.0, 2.0, 3.0],
+                accel_m_s2: [4.0, 5.0, 6.0],
+            }),
+            Input::Optical(OpticalFrame {
+                t_us: 9,
+                amplitude_v: [[0.5; 3]; 3],
+                led_count: 2,
+            }),
+        ];
+        let b = encode_inputs(&cfg, &cal, &inputs).unwrap();
+        assert_eq!(&b[..8], MAGIC);
+        let cfg_len = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
+        let cfg_back: Config = postcard::from_bytes(&b[12..12 + cfg_len]).unwrap();
+        assert_eq!(cfg_back, cfg);
+        let p = 12 + cfg_len;
+        let cal_len = u32::from_le_bytes(b[p..p + 4].try_into().unwrap()) as usize;
+        let cal_back: Calibration = postcard::from_bytes(&b[p + 4..p + 4 + cal_len]).unwrap();
+        assert_eq!(cal_back, cal);
+        let p = p + 4 + cal_len;
+        assert_eq!(u32::from_le_bytes(b[p..p + 4].try_into().unwrap()), 2);
+        // IMU record: tag + u64 + 6 f32 = 33 bytes; optical: tag + u64 + u8 + 9 f32 = 46 bytes.
+        assert_eq!(b.len(), p + 4 + 33 + 46);
+        assert_eq!(b[p + 4], 1);
+        assert_eq!(b[p + 4 + 33], 2);
+        assert_eq!(
+            f32::from_le_bytes(b[p + 4 + 9..p + 4 + 13].try_into().unwrap()),
+            1.0
+        );
+    }
+
+    fn line(e: &Estimate, opt: u32, imu: u32, n: u32) -> String {
+        let mut s = format!("E {}", e.t_us);
+        for v in e
+            .position_m
+            .iter()
+            .chain(&e.velocity_body_m_s)
+            .chain(&e.q_wxyz)
+            .chain(&e.position_cov_m2)
+            .chain([&e.yaw_var_rad2])
+        {
+            s += &format!(" {:08x}", v.to_bits());
+        }
+        s + &format!(" {:08x} {opt} {imu} {n}\n", e.health.0)
+    }
+
+    #[test]
+    fn output_parses_bit_exactly_and_figures_follow() {
+        let e = Estimate {
+            t_us: 30_000,
+            position_m: [0.1, -0.0, f32::MIN_POSITIVE / 2.0], // a negative zero and a subnormal
+            velocity_body_m_s: [0.25, 0.0],
+            q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            position_cov_m2: [1e-4; 9],
+            yaw_var_rad2: 0.07,
+            health: Health(0x10001),
+        };
+        let text = format!(
+            "CAL 200001 5001 1\n{}{}END 2 1234\n",
+            line(&e, 1001, 303, 3),
+            line(&e, 501, 0, 0)
+        );
+        let run = parse_output(&text).unwrap();
+        assert_eq!(run.steps.len(), 2);
+        assert_eq!(
+            run.steps[0].estimate.position_m[1].to_bits(),
+            (-0.0f32).to_bits()
+        );
+        assert_eq!(
+            compare(&[e, e], &[run.steps[0].estimate, run.steps[1].estimate]),
+            None
+        );
+        let fig = Figures::from_run(&run).unwrap();
+        // 200001 instructions in 5000 net ticks: 40.0002 per tick.
+        assert!((fig.insns_per_tick - 40.0002).abs() < 1e-9);
+        // Step 1: (1001 - 1) + (303 - 3) = 1300 ticks; step 2: 500 ticks.
+        assert!((fig.per_step_max - 1300.0 * fig.insns_per_tick).abs() < 1e-6);
+        assert!((fig.per_step_mean - 900.0 * fig.insns_per_tick).abs() < 1e-6);
+        assert!((fig.imu_mean - 100.0 * fig.insns_per_tick).abs() < 1e-6);
+    }
+
+    #[test]
+    fn one_flipped_bit_is_found() {
+        let (cfg, cal) = setup();
+        let inputs: Vec<Input> = (0..4)
+            .map(|k| {
+                Input::Optical(OpticalFrame {
+                    t_us: 30_000 * (k + 1),
+                    amplitude_v: [[0.4, 0.3, 0.0]; 3],
+                    led_count: 2,
+                })
+            })
+            .collect();
+        let host = host_estimates(&cfg, &cal, &inputs);
+        assert_eq!(host.len(), 4);
+        let mut mcu = host.clone();
+        assert_eq!(compare(&host, &mcu), None);
+        mcu[2].q_wxyz[3] = f32::from_bits(mcu[2].q_wxyz[3].to_bits() ^ 1);
+        assert!(compare(&host, &mcu).unwrap().starts_with("estimate 2"));
+        assert!(compare(&host, &mcu[..3]).is_some());
+    }
+
+    #[test]
+    fn truncated_or_failed_output_is_an_error() {
+        assert!(
+            parse_output("CAL 1 1 0\n")
+                .unwrap_err()
+                .to_string()
+                .contains("END")
+        );
+        assert!(
+            parse_output("CAL 1 1 0\nERROR bad magic\n")
+                .unwrap_err()
+                .to_string()
+                .contains("bad magic")
+        );
+        assert!(parse_output("CAL 1 1 0\nE 1 2\nEND 0 0\n").is_err());
+    }
+}

@@ -304,6 +304,16 @@ fn now_unix_ns() -> u64 {
 impl RecordingWriter {
     /// Creates (or replaces) `path` and writes the metadata and attachments.
     pub fn create(path: impl AsRef<Path>, meta: &RecordingMeta) -> Result<Self> {
+        Self::create_at(path, meta, now_unix_ns())
+    }
+
+    /// Like [`RecordingWriter::create`] with the `created_unix_ns` metadata given instead of
+    /// read from the clock, so that a simulator run is reproducible byte for byte.
+    pub fn create_at(
+        path: impl AsRef<Path>,
+        meta: &RecordingMeta,
+        created_unix_ns: u64,
+    ) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let file = File::create(&path).map_err(|source| RecordingError::Io {
             path: path.clone(),
@@ -322,7 +332,7 @@ impl RecordingWriter {
             .create(BufWriter::with_capacity(64 * 1024, file))
             .map_err(m)?;
 
-        let created = now_unix_ns();
+        let created = created_unix_ns;
         let mut md = BTreeMap::new();
         md.insert("source".to_string(), meta.source.clone());
         md.insert("protocol_version".to_string(), PROTOCOL_VERSION.to_string());

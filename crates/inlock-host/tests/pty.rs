@@ -1,0 +1,388 @@
+//! End to end over real pseudo-terminal pairs: a writer plays the device on the master side,
+//! the real `inlock record` binary reads the slave like a serial port, and the recording must
+//! hold every frame byte for byte; faults are counted by cause; an unplug is survived.
+
+mod common;
+
+use std::io::{ErrorKind, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use inlock_host::recording::Recording;
+use inlock_wire::{Chunk, DeviceMsg, ErrorCause, FrameAccumulator, decode};
+use rand::{Rng, SeedableRng};
+use serialport::{SerialPort, TTYPort};
+
+/// The tests spawn recorders: one at a time, so no child inherits another test's pty (which
+/// would keep it alive past an "unplug").
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial_guard() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn set_flags(fd: std::os::fd::RawFd, nonblocking: bool) {
+    // SAFETY: plain fcntl calls on a file descriptor this test owns.
+    unsafe {
+        assert!(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) == 0);
+        if nonblocking {
+            let fl = libc::fcntl(fd, libc::F_GETFL);
+            assert!(libc::fcntl(fd, libc::F_SETFL, fl | libc::O_NONBLOCK) == 0);
+        }
+    }
+}
+
+fn pair() -> (TTYPort, TTYPort, PathBuf) {
+    use std::os::fd::AsRawFd;
+    // Our slave handle takes no lock, so the recorder can open the slave by name exclusively.
+    let (mut master, slave) = TTYPort::pair().expect("openpty");
+    // Not inherited by the recorder (it must see the hang-up when we drop the master), and
+    // never blocking in write (the loop below waits instead).
+    set_flags(master.as_raw_fd(), true);
+    set_flags(slave.as_raw_fd(), false);
+    master.set_timeout(Duration::from_secs(2)).unwrap();
+    let name = PathBuf::from(slave.name().expect("slave has a name"));
+    (master, slave, name)
+}
+
+/// Writes all of `bytes`, retrying while the pty's buffer is full.
+fn write_all(master: &mut TTYPort, mut bytes: &[u8]) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !bytes.is_empty() {
+        match master.write(bytes) {
+            Ok(n) => bytes = &bytes[n..],
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                ) =>
+            {
+                assert!(Instant::now() < deadline, "the recorder stopped reading");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Err(e) => panic!("writing the pty: {e}"),
+        }
+    }
+}
+
+fn spawn_record(port: &Path, out: &Path) -> Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_inlock"))
+        .args(["record", "--port"])
+        .arg(port)
+        .arg("--out")
+        .arg(out)
+        .spawn()
+        .expect("start inlock record");
+    // The recorder opens the port, then creates the file: once the file exists it is reading.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !out.exists() {
+        assert!(Instant::now() < deadline, "inlock record did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    child
+}
+
+/// Waits until the recording (still being written: read tolerantly) holds `n` frames.
+fn wait_for_frames(out: &Path, n: usize) -> Recording {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(rec) = Recording::open(out)
+            && rec.frames().len() >= n
+        {
+            return rec;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "recording never reached {n} frames"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Ctrl-C: SIGINT to the recorder, which must close the file cleanly and exit 0.
+fn interrupt(mut child: Child) {
+    let status = Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            assert!(s.success(), "inlock record exited with {s}");
+            return;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("inlock record did not stop on SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn thousands_of_frames_come_back_byte_identical() {
+    let _guard = serial_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pty.mcap");
+    let (mut master, _slave, name) = pair();
+    let child = spawn_record(&name, &out);
+    let raws = common::encode_all(&common::device_stream(5000));
+    let mut stream = vec![0u8]; // the sender's start-of-stream delimiter
+    for r in &raws {
+        stream.extend_from_slice(r);
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut rest = &stream[..];
+    while !rest.is_empty() {
+        let n = rng.random_range(1..600).min(rest.len());
+        write_all(&mut master, &rest[..n]);
+        rest = &rest[n..];
+    }
+    wait_for_frames(&out, raws.len());
+    interrupt(child);
+
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(rec.truncated_at, None, "Ctrl-C must leave a finished file");
+    assert_eq!(rec.frames().len(), raws.len());
+    for (i, (f, r)) in rec.frames().iter().zip(&raws).enumerate() {
+        assert_eq!(&f.raw, r, "frame {i}");
+    }
+    let s = rec.recomputed_stats();
+    assert_eq!((s.dropped, s.errors()), (0, 0));
+    assert_eq!(
+        rec.link_stats.get("frames").map(String::as_str),
+        Some("5000")
+    );
+    assert_eq!(rec.link_stats.get("crc").map(String::as_str), Some("0"));
+}
+
+/// What an ideal receiver makes of `stream`: the frames that arrive intact, and the rejected
+/// ones by cause.
+fn reference(stream: &[u8]) -> (Vec<Vec<u8>>, std::collections::BTreeMap<ErrorCause, u64>) {
+    let mut acc = FrameAccumulator::<{ inlock_wire::DEVICE_MAX_FRAME_LEN }>::new();
+    let mut good = Vec::new();
+    let mut bad = std::collections::BTreeMap::new();
+    let mut rest = stream;
+    while !rest.is_empty() {
+        let (used, chunk) = acc.feed(rest);
+        rest = &rest[used..];
+        let cause = match chunk {
+            None => continue,
+            Some(Chunk::Frame(raw)) => match decode::<DeviceMsg>(raw) {
+                Ok(_) => {
+                    good.push(raw.to_vec());
+                    continue;
+                }
+                Err(e) => e.cause(),
+            },
+            Some(Chunk::Empty) => ErrorCause::Empty,
+            Some(Chunk::TooLong { .. }) => ErrorCause::TooLong,
+        };
+        *bad.entry(cause).or_insert(0) += 1;
+    }
+    (good, bad)
+}
+
+#[test]
+fn faults_are_counted_by_cause_and_no_good_frame_is_lost() {
+    let _guard = serial_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("faults.mcap");
+    let (mut master, _slave, name) = pair();
+    let child = spawn_record(&name, &out);
+    let raws = common::encode_all(&common::device_stream(3000));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+
+    // Build the faulty stream as a list of writes (a pause after some: the writer "closes
+    // mid-frame and reopens").
+    let mut writes: Vec<(Vec<u8>, bool)> = vec![(vec![0], false)];
+    let mut intact = Vec::new(); // frames sent untouched and cleanly delimited
+    let mut counts = [0usize; 6];
+    let mut prev_delimited = true;
+    for r in &raws {
+        let fault = if rng.random_bool(0.1) {
+            rng.random_range(0..6)
+        } else {
+            6
+        };
+        let mut w = Vec::new();
+        let pause = false;
+        let mut this_intact = false;
+        match fault {
+            0 => {
+                // one random bit flip inside the frame (never in the delimiter)
+                let mut f = r.clone();
+                let i = rng.random_range(0..f.len() - 1);
+                f[i] ^= 1 << rng.random_range(0..8);
+                w.extend_from_slice(&f);
+            }
+            1 => {
+                // garbage between frames, closed by a delimiter
+                let n = rng.random_range(1..400);
+                w.extend((0..n).map(|_| rng.random_range(1..=255u8)));
+                w.push(0);
+                w.extend_from_slice(r);
+                this_intact = true;
+            }
+            2 => {
+                // truncated delimiter: this frame loses its 0x00 and merges with the next
+                w.extend_from_slice(&r[..r.len() - 1]);
+            }
+            3 => {
+                // doubled delimiters
+                w.extend_from_slice(r);
+                w.extend_from_slice(&[0, 0]);
+                this_intact = true;
+            }
+            4 => {
+                // the writer dies mid-frame, restarts, and begins with a delimiter
+                let cut = rng.random_range(1..r.len() - 1);
+                writes.push((r[..cut].to_vec(), true));
+                w.push(0);
+                w.extend_from_slice(r);
+                this_intact = true;
+            }
+            5 => {
+                // a frame split into 1-byte writes
+                for &b in r {
+                    writes.push((vec![b], false));
+                }
+                this_intact = true;
+            }
+            _ => {
+                w.extend_from_slice(r);
+                this_intact = true;
+            }
+        }
+        if fault != 6 {
+            counts[fault] += 1;
+        }
+        // A frame right after a lost delimiter is merged with the previous one's bytes unless
+        // the fault itself starts with a delimiter (garbage and restart do).
+        if !prev_delimited && !matches!(fault, 1 | 4) {
+            this_intact = false;
+        }
+        if this_intact {
+            intact.push(r.clone());
+        }
+        prev_delimited = fault != 2;
+        if !w.is_empty() {
+            writes.push((w, pause));
+        }
+    }
+    assert!(
+        counts.iter().all(|&c| c > 10),
+        "every fault kind exercised: {counts:?}"
+    );
+    let stream: Vec<u8> = writes.iter().flat_map(|(w, _)| w.iter().copied()).collect();
+    let (want_good, want_bad) = reference(&stream);
+
+    let mut pending = Vec::new();
+    for (w, pause) in &writes {
+        pending.extend_from_slice(w);
+        if *pause || pending.len() > 512 || rng.random_bool(0.05) {
+            write_all(&mut master, &pending);
+            pending.clear();
+            if *pause || rng.random_bool(0.02) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    }
+    write_all(&mut master, &pending);
+    wait_for_frames(&out, want_good.len());
+    std::thread::sleep(Duration::from_millis(300));
+    interrupt(child);
+
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(rec.frames().len(), want_good.len());
+    for (f, g) in rec.frames().iter().zip(&want_good) {
+        assert_eq!(&f.raw, g);
+    }
+    // Every frame we left intact is there (the ideal receiver may keep a few more: a bit flip
+    // can leave a frame intact only by luck of the CRC, 2^-32).
+    let kept: std::collections::HashSet<&Vec<u8>> = rec.frames().iter().map(|f| &f.raw).collect();
+    for (i, f) in intact.iter().enumerate() {
+        assert!(kept.contains(f), "intact frame {i} lost");
+    }
+    // Counted by cause, in the file and by the recorder, exactly as the ideal receiver.
+    let s = rec.recomputed_stats();
+    for cause in [
+        ErrorCause::TooLong,
+        ErrorCause::Cobs,
+        ErrorCause::Crc,
+        ErrorCause::Postcard,
+    ] {
+        let want = want_bad.get(&cause).copied().unwrap_or(0);
+        assert_eq!(s.by_cause(cause), want, "{cause}");
+        assert_eq!(
+            rec.link_stats.get(cause.name()).cloned(),
+            Some(want.to_string()),
+            "{cause} (recorder)"
+        );
+    }
+    assert_eq!(
+        rec.link_stats.get("empty").cloned(),
+        want_bad.get(&ErrorCause::Empty).map(|n| n.to_string())
+    );
+    assert!(s.crc > 0 && s.cobs > 0 && s.too_long > 0, "{s:?}");
+    // Lost frames show as sequence gaps: every frame not kept is a drop.
+    assert_eq!(s.dropped, (raws.len() - want_good.len()) as u64);
+}
+
+#[test]
+fn an_unplugged_device_is_waited_for_and_the_gap_marked() {
+    let _guard = serial_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("unplug.mcap");
+    let link = dir.path().join("ttyINLOCK");
+    let (mut master, slave, name) = pair();
+    std::os::unix::fs::symlink(&name, &link).unwrap();
+    let child = spawn_record(&link, &out);
+    let raws = common::encode_all(&common::device_stream(1000));
+    let mut first = vec![0u8];
+    for r in &raws[..500] {
+        first.extend_from_slice(r);
+    }
+    first.extend_from_slice(&raws[500][..7]); // unplugged mid-frame
+    write_all(&mut master, &first);
+    wait_for_frames(&out, 500);
+    drop(master);
+    drop(slave);
+    std::thread::sleep(Duration::from_millis(600));
+
+    // The device comes back as a new node; the path (a udev-style symlink) follows it.
+    let (mut master, _slave, name) = pair();
+    let tmp = dir.path().join("ttyINLOCK.new");
+    std::os::unix::fs::symlink(&name, &tmp).unwrap();
+    std::fs::rename(&tmp, &link).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let mut second = vec![0u8];
+    for r in &raws[500..] {
+        second.extend_from_slice(r);
+    }
+    write_all(&mut master, &second);
+    wait_for_frames(&out, 1000);
+    interrupt(child);
+
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(rec.frames().len(), 1000);
+    for (f, r) in rec.frames().iter().zip(&raws) {
+        assert_eq!(&f.raw, r);
+    }
+    let kinds: Vec<&str> = rec.link_events.iter().map(|e| e.kind.as_str()).collect();
+    assert_eq!(kinds, ["connected", "disconnected", "reconnected"]);
+    let gap = rec.link_events[2].gap_s.unwrap();
+    // The device was away at least the 600 ms we slept (and less than the whole test).
+    assert!(gap > 0.5 && gap < 20.0, "gap {gap}");
+    let s = rec.recomputed_stats();
+    assert_eq!(s.disconnects, 1);
+    assert_eq!(
+        s.truncated, 1,
+        "the half frame at the unplug is counted as truncated"
+    );
+    assert_eq!(s.dropped, 0);
+}

@@ -386,3 +386,98 @@ fn an_unplugged_device_is_waited_for_and_the_gap_marked() {
     );
     assert_eq!(s.dropped, 0);
 }
+
+/// The independent reader: a recording made by `inlock record` over a pty, read with the Python
+/// `mcap` package, its ROS 2 pose channel decoded by `mcap-ros2-support`.
+#[test]
+#[ignore = "needs INLOCK_PYTHON (cargo xtask test provides it)"]
+fn python_mcap_reads_what_inlock_record_wrote() {
+    let python = std::env::var("INLOCK_PYTHON")
+        .expect("INLOCK_PYTHON: a Python with mcap and mcap-ros2-support");
+    let _guard = serial_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("py.mcap");
+    let (mut master, _slave, name) = pair();
+    let child = spawn_record(&name, &out);
+    let frames = common::device_stream(2000);
+    let raws = common::encode_all(&frames);
+    let mut stream = vec![0u8];
+    for r in &raws {
+        stream.extend_from_slice(r);
+    }
+    write_all(&mut master, &stream);
+    wait_for_frames(&out, raws.len());
+    interrupt(child);
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_with_python.py");
+    let output = Command::new(&python)
+        .arg(&script)
+        .arg(&out)
+        .output()
+        .expect("run the Python reader");
+    assert!(
+        output.status.success(),
+        "Python reader failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("JSON from the script");
+
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(v["profile"], "inlock");
+    assert_eq!(v["has_summary"], true);
+    for c in &rec.channels {
+        let py = v["counts"][&c.topic].as_u64().unwrap_or(0);
+        assert_eq!(py, c.messages, "{}", c.topic);
+    }
+    let hex: Vec<String> = raws
+        .iter()
+        .map(|r| r.iter().map(|b| format!("{b:02x}")).collect())
+        .collect();
+    let py_hex: Vec<String> = v["raw_hex"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(py_hex, hex, "raw frames as Python reads them");
+    assert_eq!(
+        v["attachments"],
+        serde_json::json!(["calibration.toml", "config.toml"])
+    );
+    assert_eq!(v["metadata"]["inlock"]["protocol_version"], "1");
+
+    let device: Vec<&inlock_wire::EstimateMsg> = frames
+        .iter()
+        .filter_map(|f| match &f.msg {
+            DeviceMsg::Estimate(e) => Some(e),
+            _ => None,
+        })
+        .collect();
+    let poses = v["poses"].as_array().unwrap();
+    assert_eq!(poses.len(), device.len());
+    for (p, e) in poses.iter().zip(device) {
+        assert_eq!(p["schema"], "geometry_msgs/msg/PoseWithCovarianceStamped");
+        assert_eq!(p["frame_id"], "map");
+        assert_eq!(p["sec"].as_u64().unwrap(), e.t_us / 1_000_000);
+        assert_eq!(p["nanosec"].as_u64().unwrap(), (e.t_us % 1_000_000) * 1000);
+        // The CDR holds f32 values widened to f64 exactly; serde_json's default float parser may
+        // be 1 ulp (of f64) off, which cannot change the value rounded back to f32: compare
+        // as f32, exactly.
+        let f = |x: &serde_json::Value| x.as_f64().unwrap() as f32;
+        let pos: Vec<f32> = p["position"].as_array().unwrap().iter().map(f).collect();
+        assert_eq!(pos, e.position_m.to_vec());
+        let q: Vec<f32> = p["orientation_xyzw"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(f)
+            .collect();
+        assert_eq!(q, vec![e.q_wxyz[1], e.q_wxyz[2], e.q_wxyz[3], e.q_wxyz[0]]);
+        let cov = p["covariance"].as_array().unwrap();
+        assert_eq!(cov.len(), 36);
+        assert_eq!(f(&cov[0]), e.position_cov_m2[0]);
+        assert_eq!(f(&cov[35]), e.yaw_var_rad2);
+        assert_eq!(f(&cov[21]), 0.0, "roll variance is not estimated");
+    }
+}

@@ -1,7 +1,12 @@
-//! `cargo xtask mcu-bench`: the estimator on a Cortex-M4 under QEMU, instructions per step.
-//! (Owned by the firmware work; see issue 6.)
+//! `cargo xtask mcu-bench`: the estimator on a Cortex-M4 under QEMU (mps2-an386, `-icount
+//! shift=0`), instructions per optical step, flash and RAM of the Teensy image, and bit-identity
+//! with the host. The harness is `firmware/qemu-bench` (same target and release profile as the
+//! Teensy firmware); the host side is `tools/inlock-mcu-bench`.
 
-use anyhow::{Result, bail};
+use crate::flash::{Image, build_release};
+use crate::test::Step;
+use crate::util::{cargo, firmware_cargo, root, run as sh};
+use anyhow::{Context, Result};
 use std::path::PathBuf;
 
 /// Arguments of `cargo xtask mcu-bench`.
@@ -9,16 +14,88 @@ use std::path::PathBuf;
 pub struct McuBenchArgs {
     /// Recording whose inputs are replayed (default: data/recordings/demo.mcap).
     pub recording: Option<PathBuf>,
+    /// Replay this many seconds of inputs synthesised from the paper model instead.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "recording")]
+    pub synthetic: Option<f64>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
-pub fn run(_args: &McuBenchArgs) -> Result<()> {
-    bail!("the QEMU harness does not exist yet (issue 6)")
+/// Goal for one optical frame with its IMU samples, instructions (DESIGN.md: a straightforward
+/// nalgebra implementation measured about 177,000; the 30 ms frame at 72 MHz holds 2.16 million).
+pub const INSTRUCTIONS_PER_STEP_BUDGET: u32 = 50_000;
+/// Goal for the Teensy image's flash use, bytes.
+pub const FLASH_BUDGET_BYTES: u32 = 64 * 1024;
+
+fn harness_elf() -> PathBuf {
+    root().join("firmware/target/thumbv7em-none-eabi/release/inlock-qemu-bench")
+}
+
+fn default_recording() -> PathBuf {
+    root().join("data/recordings/demo.mcap")
+}
+
+/// Builds both firmware binaries and runs the host tool with `extra` arguments.
+fn bench(source: &[String], json: bool, extra: &[String]) -> Result<()> {
+    // Separate invocations: cortex-m-rt's features must not be unified between the two bins.
+    let elf = build_release()?;
+    sh(firmware_cargo().args(["build", "--release", "-p", "inlock-qemu-bench"]))?;
+    let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
+    let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
+    let mut cmd = cargo();
+    cmd.args(["run", "--quiet", "-p", "inlock-mcu-bench", "--"]);
+    cmd.args(source);
+    cmd.arg("--harness").arg(harness_elf());
+    cmd.args(["--flash-bytes", &image.flash_bytes().to_string()]);
+    cmd.args(["--ram-bytes", &image.ram_bytes.to_string()]);
+    if json {
+        cmd.arg("--json");
+    }
+    cmd.args(extra);
+    sh(&mut cmd)
+}
+
+fn source_args(recording: Option<&PathBuf>, synthetic: Option<f64>) -> Vec<String> {
+    match (recording, synthetic) {
+        (_, Some(s)) => vec!["--synthetic".into(), s.to_string()],
+        (Some(r), None) => vec![r.display().to_string()],
+        (None, None) => vec![default_recording().display().to_string()],
+    }
+}
+
+pub fn run(args: &McuBenchArgs) -> Result<()> {
+    bench(
+        &source_args(args.recording.as_ref(), args.synthetic),
+        args.json,
+        &[],
+    )
 }
 
 /// Checks this subcommand contributes to `cargo xtask test`.
-pub fn test_steps() -> Vec<crate::test::Step> {
-    Vec::new()
+pub fn test_steps() -> Vec<Step> {
+    let budget = vec![
+        "--max-insns-per-step".to_string(),
+        INSTRUCTIONS_PER_STEP_BUDGET.to_string(),
+        "--max-flash-bytes".to_string(),
+        FLASH_BUDGET_BYTES.to_string(),
+    ];
+    // The tool's own unit tests run in the `test inlock-mcu-bench` member step.
+    vec![Step::external(
+        "mcu-bench: QEMU Cortex-M4 vs host, bit-identical, budgets",
+        move |_| {
+            let rec = default_recording();
+            // The demo recording when it exists; otherwise 20 s synthesised from the model.
+            let source = if rec.is_file() {
+                source_args(Some(&rec), None)
+            } else {
+                eprintln!(
+                    "{} not found: using 20 s of synthetic inputs",
+                    rec.display()
+                );
+                source_args(None, Some(20.0))
+            };
+            bench(&source, false, &budget)
+        },
+    )]
 }

@@ -284,6 +284,13 @@ impl ComplementaryFilter {
 
     /// One IMU step: bias estimation (optional), gyro prediction, accelerometer correction.
     /// Initialises from the accelerometer on the first call.
+    ///
+    /// This is the per-sample hot path on the MCU, written out so that it costs one `sqrtf`
+    /// and one division per normalisation and nothing else: the accelerometer is not
+    /// normalised before the rotation (the rotated vector is scaled instead), the LERP blend
+    /// and the correction product share one normalisation (norms multiply), and the
+    /// correction quaternion's zero z component is not multiplied. It computes the same as
+    /// [`Self::predict`] followed by [`Self::correct_accel`] (a test checks it).
     pub fn update_imu(
         &mut self,
         gyro_rad_s: [f32; 3],
@@ -293,17 +300,91 @@ impl ComplementaryFilter {
         if !self.initialised {
             return self.init_from_accel(accel_m_s2);
         }
-        let (a, norm) = normalize3(accel_m_s2).ok_or(CfError::AccelerometerNormZero)?;
-        if self.cfg.do_bias_estimation {
-            self.update_bias(gyro_rad_s, norm);
+        let a = accel_m_s2;
+        let n2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+        if !(n2 > 1e-20 && n2.is_finite()) {
+            return Err(CfError::AccelerometerNormZero);
         }
-        self.predict(gyro_rad_s, dt_s);
+        let n = libm::sqrtf(n2);
+        let mut w = gyro_rad_s;
+        if self.cfg.do_bias_estimation {
+            self.update_bias(gyro_rad_s, n);
+            for i in 0..3 {
+                w[i] -= self.bias[i];
+            }
+        }
+        // Prediction (eqs. 36–37): p = q + ½ dt q ⊗ (0, ω) = q ⊗ (1, ω dt/2). Its norm is
+        // known, |p|² = |q|² (1 + |ω dt/2|²) with |q| = 1, so instead of normalising p here
+        // (the final product is normalised anyway) the rotation below divides by it.
+        let h = 0.5 * dt_s;
+        let (wx, wy, wz) = (w[0] * h, w[1] * h, w[2] * h);
+        let [q0, q1, q2, q3] = self.q;
+        let p = [
+            q0 - q1 * wx - q2 * wy - q3 * wz,
+            q1 + q0 * wx + q2 * wz - q3 * wy,
+            q2 + q0 * wy - q1 * wz + q3 * wx,
+            q3 + q0 * wz + q1 * wy - q2 * wx,
+        ];
+        let nu = 1.0 + (wx * wx + wy * wy + wz * wz);
+        if !nu.is_finite() {
+            return Err(CfError::NonFinite);
+        }
         let gain = if self.cfg.do_adaptive_gain {
-            adaptive_gain(self.cfg.gain_acc, norm, self.cfg.gravity_m_s2)
+            adaptive_gain(self.cfg.gain_acc, n, self.cfg.gravity_m_s2)
         } else {
             self.cfg.gain_acc
         };
-        self.correct_accel_unit(a, gain);
+        if !(gain > 0.0) {
+            if let Some(p) = quat::normalize(p) {
+                self.q = p;
+            }
+            return Ok(());
+        }
+        // Predicted gravity direction g = R(p̂) a / |a| (eq. 39), by v + 2w(u×v) + 2u×(u×v):
+        // for p = √ν p̂ that formula gives a + ν (R(p̂) a - a), hence the 1/ν below.
+        let inv_n = 1.0 / n;
+        let (u0, u1, u2) = (p[1], p[2], p[3]);
+        let t = [
+            u1 * a[2] - u2 * a[1],
+            u2 * a[0] - u0 * a[2],
+            u0 * a[1] - u1 * a[0],
+        ];
+        let v = [
+            p[0] * t[0] + (u1 * t[2] - u2 * t[1]),
+            p[0] * t[1] + (u2 * t[0] - u0 * t[2]),
+            p[0] * t[2] + (u0 * t[1] - u1 * t[0]),
+        ];
+        let k2 = 2.0 * inv_n / nu;
+        let g = [
+            a[0] * inv_n + v[0] * k2,
+            a[1] * inv_n + v[1] * k2,
+            a[2] * inv_n + v[2] * k2,
+        ];
+        // Δq_acc (eq. 40, conjugated for body → world) = [w, g_y/(2w), -g_x/(2w), 0].
+        let dw = libm::sqrtf((0.5 * (g[2] + 1.0)).max(1e-12));
+        let d = if dw > self.cfg.slerp_threshold {
+            // LERP with identity (eq. 41), left unnormalised: the product below is normalised.
+            let k = 0.5 * gain / dw;
+            [(1.0 - gain) + gain * dw, g[1] * k, -g[0] * k]
+        } else {
+            let k = 0.5 / dw;
+            let (b, _) = blend_identity(
+                [dw, g[1] * k, -g[0] * k, 0.0],
+                gain,
+                self.cfg.slerp_threshold,
+            );
+            [b[0], b[1], b[2]]
+        };
+        // q = Δq ⊗ p (eq. 42) with Δq_z = 0.
+        let r = [
+            d[0] * p[0] - d[1] * p[1] - d[2] * p[2],
+            d[0] * p[1] + d[1] * p[0] + d[2] * p[3],
+            d[0] * p[2] - d[1] * p[3] + d[2] * p[0],
+            d[0] * p[3] + d[1] * p[2] - d[2] * p[1],
+        ];
+        if let Some(r) = quat::normalize(r) {
+            self.q = r;
+        }
         Ok(())
     }
 
@@ -362,22 +443,139 @@ impl ComplementaryFilter {
     }
 
     /// InLock optical heading correction (eqs. 43–48). `r` are the three ratio measurements,
-    /// `pd_body_m` the photodiode positions, `z_m` the (known, negative) height of photodiode A.
-    /// Rotates the photodiodes by the current (accelerometer-corrected) orientation, solves the
-    /// heading system with `r_j (z + z'_j)` for the residual yaw `δ` (cosine and sine, no
-    /// trigonometry), and applies `[cos(δ/2), 0, 0, sin(δ/2)]` with `gain`. Returns `(cos δ,
-    /// sin δ)` of the full residual.
+    /// `geom` the receiver's precomputed geometry, `z_m` the (known, negative) height of
+    /// photodiode A. Rotates the photodiodes by the current (accelerometer-corrected)
+    /// orientation, solves the heading system with `r_j (z + z'_j)` for the residual yaw `δ`
+    /// (cosine and sine by Cramer's rule, no trigonometry), and applies `[cos(δ/2), 0, 0,
+    /// sin(δ/2)]` blended with identity by `gain`. Returns `(cos δ, sin δ)` of the full
+    /// residual (normalised). Same result as [`optical_yaw_residual`] + [`quat::from_yaw_cs`]
+    /// + [`Self::apply_yaw_correction`], written for the MCU.
     pub fn correct_optical(
         &mut self,
         r: &[f32; PD_COUNT],
-        pd_body_m: &[[f32; 3]; PD_COUNT],
+        geom: &OpticalGeometry,
         z_m: f32,
         gain: f32,
     ) -> Result<(f32, f32), CfError> {
-        let (c, s) = optical_yaw_residual(self.q, r, pd_body_m, z_m)?;
-        let dq = quat::from_yaw_cs(c, s).ok_or(CfError::DegenerateGeometry)?;
-        self.apply_yaw_correction(dq, gain);
+        let q = self.q;
+        let [w, x, y, z] = q;
+        // The rotation matrix entries needed (columns 0 and 1; column 2 only for z_j != 0).
+        let (xx, yy, zz) = (x * x, y * y, z * z);
+        let (xy, xz, yz) = (x * y, x * z, y * z);
+        let (wx, wy, wz) = (w * x, w * y, w * z);
+        let r00 = 1.0 - 2.0 * (yy + zz);
+        let r10 = 2.0 * (xy + wz);
+        let r20 = 2.0 * (xz - wy);
+        let r01 = 2.0 * (xy - wz);
+        let r11 = 1.0 - 2.0 * (xx + zz);
+        let r21 = 2.0 * (yz + wx);
+        let rot = |v: [f32; 3]| -> [f32; 3] {
+            let mut o = [
+                r00 * v[0] + r01 * v[1],
+                r10 * v[0] + r11 * v[1],
+                r20 * v[0] + r21 * v[1],
+            ];
+            if !geom.level_body {
+                let r02 = 2.0 * (xz + wy);
+                let r12 = 2.0 * (yz - wx);
+                let r22 = 1.0 - 2.0 * (xx + yy);
+                o[0] += r02 * v[2];
+                o[1] += r12 * v[2];
+                o[2] += r22 * v[2];
+            }
+            o
+        };
+        let db = rot(geom.diff_b);
+        let dc = rot(geom.diff_c);
+        let zrow = |v: [f32; 3]| -> f32 {
+            let mut o = r20 * v[0] + r21 * v[1];
+            if !geom.level_body {
+                o += (1.0 - 2.0 * (xx + yy)) * v[2];
+            }
+            o
+        };
+        let (za, zb, zc) = (zrow(geom.pd[0]), zrow(geom.pd[1]), zrow(geom.pd[2]));
+        let m0 = r[0] * (z_m + za);
+        let (b1, b2) = (m0 - r[1] * (z_m + zb), m0 - r[2] * (z_m + zc));
+        // Rows: c Δx' - s Δy' = b  (k = B, C).
+        let (a11, a12, a21, a22) = (db[0], -db[1], dc[0], -dc[1]);
+        let det = a11 * a22 - a12 * a21;
+        if !(det * det > geom.det2_min) {
+            return Err(CfError::DegenerateGeometry);
+        }
+        let (mut c, mut s) = (b1 * a22 - a12 * b2, a11 * b2 - b1 * a21);
+        if det < 0.0 {
+            c = -c;
+            s = -s;
+        }
+        let n2 = c * c + s * s;
+        if !(n2 > 1e-30 && n2.is_finite()) {
+            return Err(CfError::DegenerateGeometry);
+        }
+        let inv = 1.0 / libm::sqrtf(n2);
+        let (c, s) = (c * inv, s * inv);
+        // Half angle without cancellation (see quat::from_yaw_cs).
+        let (hw, hz) = if c >= 0.0 {
+            let hw = libm::sqrtf(0.5 * (1.0 + c));
+            (hw, 0.5 * s / hw)
+        } else {
+            let hz = libm::sqrtf(0.5 * (1.0 - c));
+            let hz = if s < 0.0 { -hz } else { hz };
+            (0.5 * s / hz, hz)
+        };
+        if !(gain > 0.0) {
+            return Ok((c, s));
+        }
+        let (d0, d3) = if hw > self.cfg.slerp_threshold {
+            ((1.0 - gain) + gain * hw, gain * hz)
+        } else {
+            let (b, _) = blend_identity([hw, 0.0, 0.0, hz], gain, self.cfg.slerp_threshold);
+            (b[0], b[3])
+        };
+        // q ← Δq_L ⊗ q with Δq_L = [d0, 0, 0, d3] (eq. 48); one normalisation for both.
+        let out = [
+            d0 * w - d3 * z,
+            d0 * x - d3 * y,
+            d0 * y + d3 * x,
+            d0 * z + d3 * w,
+        ];
+        if let Some(o) = quat::normalize(out) {
+            self.q = o;
+        }
         Ok((c, s))
+    }
+}
+
+/// Receiver geometry precomputed for [`ComplementaryFilter::correct_optical`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OpticalGeometry {
+    /// Photodiode body positions, m.
+    pub pd: [[f32; 3]; PD_COUNT],
+    /// `p_A - p_B`, m.
+    pub diff_b: [f32; 3],
+    /// `p_A - p_C`, m.
+    pub diff_c: [f32; 3],
+    /// All photodiodes at body z = 0 (the paper's board).
+    pub level_body: bool,
+    /// Smallest accepted squared determinant of the heading system, m⁴ (1e-6 of the product
+    /// of the squared baselines: the photodiodes must not be near collinear).
+    pub det2_min: f32,
+}
+
+impl OpticalGeometry {
+    /// Precomputes the geometry of a receiver.
+    pub fn new(pd_body_m: &[[f32; 3]; PD_COUNT]) -> Self {
+        let d = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let diff_b = d(pd_body_m[0], pd_body_m[1]);
+        let diff_c = d(pd_body_m[0], pd_body_m[2]);
+        let l2 = |v: [f32; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        OpticalGeometry {
+            pd: *pd_body_m,
+            diff_b,
+            diff_c,
+            level_body: pd_body_m.iter().all(|p| p[2] == 0.0),
+            det2_min: 1e-6 * l2(diff_b) * l2(diff_c),
+        }
     }
 }
 
@@ -466,6 +664,63 @@ mod tests {
                 close_up_to_sign(g.quaternion(), e, 0.05),
                 "update path {:?}",
                 g.quaternion()
+            );
+        }
+    }
+
+    #[test]
+    fn fast_paths_match_reference_steps() {
+        use crate::model::{Pose, Receiver, ratios};
+        let mut cfg = ComplementaryConfig::paper_default();
+        for (adaptive, thr) in [(false, 0.9), (true, 0.9), (false, 1.0)] {
+            cfg.do_adaptive_gain = adaptive;
+            cfg.slerp_threshold = thr;
+            let mut fast = ComplementaryFilter::new(cfg);
+            fast.set_quaternion(quat::from_rpy(0.2, -0.3, 1.0));
+            let mut slow = fast;
+            for k in 0..200 {
+                let kf = k as f32;
+                let gyro = [
+                    0.3 * libm::sinf(kf * 0.1),
+                    -0.2,
+                    1.5 * libm::cosf(kf * 0.05),
+                ];
+                let accel = [
+                    0.5 * libm::sinf(kf * 0.3),
+                    1.0,
+                    9.6 + 0.8 * libm::cosf(kf * 0.2),
+                ];
+                fast.update_imu(gyro, accel, 0.01).unwrap();
+                slow.predict(gyro, 0.01);
+                slow.correct_accel(accel).unwrap();
+                let (a, b) = (fast.quaternion(), slow.quaternion());
+                // Same algebra in a different order of f32 operations: a few ulp per step,
+                // not accumulating (both are pulled to the same accelerometer fixed point).
+                assert!(
+                    (0..4).all(|i| (a[i] - b[i]).abs() < 2e-5),
+                    "step {k}: {a:?} vs {b:?}"
+                );
+            }
+        }
+        // Optical correction: fast path vs optical_yaw_residual + from_yaw_cs + apply.
+        let rx = Receiver::paper_default();
+        let geom = OpticalGeometry::new(&rx.pd_positions_m);
+        let truth = Pose::from_rpy([0.3, 0.8, -2.0], 0.04, -0.06, -2.5);
+        let r = ratios(&rx, &truth);
+        for err in [-2.5f32, -0.3, 0.05, 0.4, 3.0] {
+            let q0 = quat::mul(quat::from_yaw(err), truth.q_wxyz);
+            let mut fast = ComplementaryFilter::new(ComplementaryConfig::paper_default());
+            fast.set_quaternion(q0);
+            let mut slow = fast;
+            let (c1, s1) = fast.correct_optical(&r, &geom, -2.0, 0.1).unwrap();
+            let (c2, s2) = optical_yaw_residual(q0, &r, &rx.pd_positions_m, -2.0).unwrap();
+            let n = libm::sqrtf(c2 * c2 + s2 * s2);
+            assert!((c1 - c2 / n).abs() < 1e-5 && (s1 - s2 / n).abs() < 1e-5);
+            slow.apply_yaw_correction(quat::from_yaw_cs(c2, s2).unwrap(), 0.1);
+            let (a, b) = (fast.quaternion(), slow.quaternion());
+            assert!(
+                (0..4).all(|i| (a[i] - b[i]).abs() < 1e-5),
+                "err {err}: {a:?} vs {b:?}"
             );
         }
     }

@@ -52,16 +52,29 @@ pub struct Observation {
 impl Observation {
     /// Builds the constants for heading `(c, s)` and the photodiode A height `z_m` (< 0).
     pub fn new(pd_body_m: &[[f32; 3]; PD_COUNT], c: f32, s: f32, z_m: f32) -> Self {
+        let mut inv_dz = [0.0; PD_COUNT];
+        for j in 0..PD_COUNT {
+            inv_dz[j] = 1.0 / (z_m + pd_body_m[j][2]);
+        }
+        Self::with_inv_dz(pd_body_m, c, s, inv_dz)
+    }
+
+    /// As [`Observation::new`] with `1/(z + z_j)` precomputed (height known and constant).
+    pub fn with_inv_dz(
+        pd_body_m: &[[f32; 3]; PD_COUNT],
+        c: f32,
+        s: f32,
+        inv_dz: [f32; PD_COUNT],
+    ) -> Self {
         let mut o = Observation {
             ox: [0.0; PD_COUNT],
             oy: [0.0; PD_COUNT],
-            inv_dz: [0.0; PD_COUNT],
+            inv_dz,
         };
         for j in 0..PD_COUNT {
-            let [xj, yj, zj] = pd_body_m[j];
+            let [xj, yj, _] = pd_body_m[j];
             o.ox[j] = c * xj - s * yj;
             o.oy[j] = s * xj + c * yj;
-            o.inv_dz[j] = 1.0 / (z_m + zj);
         }
         o
     }
@@ -90,36 +103,76 @@ impl Ekf {
     }
 
     /// Prediction (eqs. 51, 53) over `dt_s` with heading `(c, s)`; velocities are a random walk
-    /// with spectral density `q` ((m/s)²/s). `P ← F P Fᵀ + Q`, written out for the sparse F.
+    /// with spectral density `q` ((m/s)²/s). `P ← F P Fᵀ + Q`, written out for the sparse F
+    /// (`F = I + A`, A non-zero only at (0,1) = c dt, (0,3) = -s dt, (2,1) = s dt, (2,3) = c dt):
+    /// rows and columns 1 and 3 pass through, and only the upper triangle is formed.
     pub fn predict(&mut self, dt_s: f32, c: f32, s: f32, q_m2_s3: f32) {
         let a = c * dt_s;
         let b = s * dt_s;
         let [x, vx, y, vy] = self.x;
         self.x = [x + a * vx - b * vy, vx, y + b * vx + a * vy, vy];
-        let P = &self.P;
-        // M = F P: rows 1 and 3 unchanged.
-        let mut M = *P;
-        for k in 0..4 {
-            M[0][k] = P[0][k] + a * P[1][k] - b * P[3][k];
-            M[2][k] = P[2][k] + b * P[1][k] + a * P[3][k];
-        }
-        // P' = M Fᵀ: columns 1 and 3 unchanged; upper triangle, mirrored.
-        let mut N = M;
-        for i in 0..4 {
-            N[i][0] = M[i][0] + a * M[i][1] - b * M[i][3];
-            N[i][2] = M[i][2] + b * M[i][1] + a * M[i][3];
-        }
+        let p = &self.P;
+        // M = F P, rows 0 and 2 (the entries needed below).
+        let m00 = p[0][0] + a * p[1][0] - b * p[3][0];
+        let m01 = p[0][1] + a * p[1][1] - b * p[3][1];
+        let m02 = p[0][2] + a * p[1][2] - b * p[3][2];
+        let m03 = p[0][3] + a * p[1][3] - b * p[3][3];
+        let m21 = p[2][1] + b * p[1][1] + a * p[3][1];
+        let m22 = p[2][2] + b * p[1][2] + a * p[3][2];
+        let m23 = p[2][3] + b * p[1][3] + a * p[3][3];
+        // N = M Fᵀ (columns 0 and 2 change), upper triangle.
+        let n00 = m00 + a * m01 - b * m03;
+        let n02 = m02 + b * m01 + a * m03;
+        let n22 = m22 + b * m21 + a * m23;
         let qd = q_m2_s3 * dt_s;
-        N[1][1] += qd;
-        N[3][3] += qd;
+        let n11 = p[1][1] + qd;
+        let n33 = p[3][3] + qd;
+        let (n13, n01, n03, n12, n23) = (p[1][3], m01, m03, m21, m23);
+        self.P = [
+            [n00, n01, n02, n03],
+            [n01, n11, n12, n13],
+            [n02, n12, n22, n23],
+            [n03, n13, n23, n33],
+        ];
+    }
+
+    /// Scalar update of one state component `i` (H = e_i) with innovation `nu` and noise
+    /// variance `r`, Joseph form as [`Self::update_scalar`].
+    pub fn update_axis(&mut self, i: usize, nu: f32, r: f32) -> ScalarUpdate {
+        let u = [self.P[0][i], self.P[1][i], self.P[2][i], self.P[3][i]];
+        let S = u[i] + r;
+        self.joseph(u, S, nu)
+    }
+
+    /// The Joseph-form covariance update for a scalar measurement with `u = P Hᵀ`,
+    /// `S = H P Hᵀ + r` and gain `K = κ u`, `κ = 1/S`:
+    /// `(I - K H) P (I - K H)ᵀ + K r Kᵀ = P - 2κ u uᵀ + κ² S u uᵀ = P + κ (κ S - 2) u uᵀ`.
+    /// The last form is exact algebra for any κ, so it keeps the Joseph form's guarantee (a
+    /// gain that is off, here by rounding, only makes P larger, never over-confident: the
+    /// factor κ(κS - 2) is minimal, -1/S, at the optimal gain) at the cost of one rank-one
+    /// update: 10 multiply-adds on the upper triangle, mirrored, so P stays exactly symmetric.
+    #[inline]
+    fn joseph(&mut self, u: [f32; 4], S: f32, nu: f32) -> ScalarUpdate {
+        if !(S > 0.0) || !S.is_finite() || !nu.is_finite() {
+            return ScalarUpdate::Invalid;
+        }
+        let kappa = 1.0 / S;
+        let gamma = kappa * (kappa * S - 2.0);
+        let gu = [gamma * u[0], gamma * u[1], gamma * u[2], gamma * u[3]];
+        let mut Pn = self.P;
         for i in 0..4 {
-            for j in 0..i {
-                let v = 0.5 * (N[i][j] + N[j][i]);
-                N[i][j] = v;
-                N[j][i] = v;
+            for j in i..4 {
+                let v = self.P[i][j] + gu[i] * u[j];
+                Pn[i][j] = v;
+                Pn[j][i] = v;
             }
         }
-        self.P = N;
+        self.P = Pn;
+        let k_nu = kappa * nu;
+        for i in 0..4 {
+            self.x[i] += u[i] * k_nu;
+        }
+        ScalarUpdate::Applied
     }
 
     /// One scalar update with a measurement row `H` that is non-zero only in the x (index 0)
@@ -149,29 +202,7 @@ impl Ekf {
         if gate_sigma > 0.0 && nu * nu > gate_sigma * gate_sigma * S {
             return ScalarUpdate::Gated;
         }
-        let inv_s = 1.0 / S;
-        let K = [u[0] * inv_s, u[1] * inv_s, u[2] * inv_s, u[3] * inv_s];
-        // S K - u is ~0 for the optimal gain; keeping it makes the update the Joseph form for
-        // the gain actually computed (rounding included).
-        let w = [
-            S * K[0] - u[0],
-            S * K[1] - u[1],
-            S * K[2] - u[2],
-            S * K[3] - u[3],
-        ];
-        let mut Pn = self.P;
-        for i in 0..4 {
-            for j in i..4 {
-                let v = self.P[i][j] + K[i] * w[j] - u[i] * K[j];
-                Pn[i][j] = v;
-                Pn[j][i] = v;
-            }
-        }
-        self.P = Pn;
-        for i in 0..4 {
-            self.x[i] += K[i] * nu;
-        }
-        ScalarUpdate::Applied
+        self.joseph(u, S, nu)
     }
 
     /// The six-measurement update of eqs. 49–58. `r`, `g` and their validity come from
@@ -222,6 +253,66 @@ impl Ekf {
             }
         }
         (applied, gated)
+    }
+}
+
+impl Ekf {
+    /// The six-measurement update for the paper Jacobian (eq. 58) without gating, fused:
+    /// the three ratio rows all have H ∝ e_x and the three range rows (x-derivatives zeroed)
+    /// all have H ∝ e_y, so each triple is exactly one scalar update on its sufficient
+    /// statistic (`x̃ = x0 + Σ h_j ν_j / Σ h_j²` with variance `r / Σ h_j²`). Same result as
+    /// [`Ekf::update`] with `Jacobian::Paper` (a test checks it) at a third of the cost.
+    /// `dz` are `z + z_j`; `inv_dz2` their inverse squares. Returns the applied count (rows).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_paper_fused(
+        &mut self,
+        obs: &Observation,
+        r: &[f32; PD_COUNT],
+        r_ok: &[bool; PD_COUNT],
+        g: &[f32; PD_COUNT],
+        g_ok: &[bool; PD_COUNT],
+        inv_dz2: &[f32; PD_COUNT],
+        cfg: &EkfConfig,
+    ) -> u32 {
+        let x0 = self.x;
+        let mut applied = 0u32;
+        // Ratio rows: h_j = (x + ox_j)/dz_j, H_j = 1/dz_j e_x, ν_j = r_j - h_j(X0).
+        let (mut num, mut den, mut n) = (0.0f32, 0.0f32, 0u32);
+        for j in 0..PD_COUNT {
+            if r_ok[j] {
+                let hx = obs.inv_dz[j];
+                num += hx * (r[j] - (x0[0] + obs.ox[j]) * hx);
+                den += inv_dz2[j];
+                n += 1;
+            }
+        }
+        if n > 0 && den > 0.0 {
+            let inv = 1.0 / den;
+            if self.update_axis(0, num * inv, cfg.ratio_var * inv) == ScalarUpdate::Applied {
+                applied += n;
+            }
+        }
+        // Range rows (paper Jacobian): H_j = 2 dy_j/dz_j² e_y, ν_j = g_j - h_j(X0) - H_j (y - y0).
+        let (mut num, mut den, mut n) = (0.0f32, 0.0f32, 0u32);
+        for j in 0..PD_COUNT {
+            if g_ok[j] {
+                let dx = x0[0] + obs.ox[j];
+                let dy = x0[2] + obs.oy[j];
+                let h0 = (dx * dx + dy * dy) * inv_dz2[j];
+                let hy = 2.0 * dy * inv_dz2[j];
+                num += hy * (g[j] - h0);
+                den += hy * hy;
+                n += 1;
+            }
+        }
+        if n > 0 && den > 1e-12 {
+            let inv = 1.0 / den;
+            let nu = num * inv - (self.x[2] - x0[2]);
+            if self.update_axis(2, nu, cfg.tan2_var * inv) == ScalarUpdate::Applied {
+                applied += n;
+            }
+        }
+        applied
     }
 }
 
@@ -297,6 +388,46 @@ mod tests {
             }
         }
         assert!(is_spd(&e.P));
+    }
+
+    #[test]
+    fn fused_equals_sequential_paper_update() {
+        let mut cfg = Config::paper_default().ekf;
+        cfg.jacobian = Jacobian::Paper;
+        let pds = [[0.0, 0.0, 0.0], [0.13, 0.0, 0.0], [0.0, 0.19, 0.0]];
+        let (c, s, z) = (0.6f32, 0.8f32, -2.0f32);
+        let obs = Observation::new(&pds, c, s, z);
+        let inv_dz2 = obs.inv_dz.map(|v| v * v);
+        let r = [-0.1, -0.14, -0.05];
+        let g = [0.2, 0.25, 0.18];
+        for mask in 0..64u32 {
+            let r_ok = [mask & 1 != 0, mask & 2 != 0, mask & 4 != 0];
+            let g_ok = [mask & 8 != 0, mask & 16 != 0, mask & 32 != 0];
+            let mut a = Ekf::new(0.2, 0.7, &cfg);
+            a.predict(0.03, c, s, 0.05);
+            a.x[1] = 0.1;
+            let mut b = a;
+            a.update(&obs, &r, &r_ok, &g, &g_ok, &cfg);
+            b.update_paper_fused(&obs, &r, &r_ok, &g, &g_ok, &inv_dz2, &cfg);
+            for i in 0..4 {
+                // Same linear-Gaussian update in a different order of f32 operations:
+                // agreement to ~1e-5 relative of O(1) values.
+                assert!(
+                    (a.x[i] - b.x[i]).abs() < 2e-5,
+                    "mask {mask}: x {:?} vs {:?}",
+                    a.x,
+                    b.x
+                );
+                for j in 0..4 {
+                    assert!(
+                        (a.P[i][j] - b.P[i][j]).abs() < 1e-6,
+                        "mask {mask}: P {:?} vs {:?}",
+                        a.P,
+                        b.P
+                    );
+                }
+            }
+        }
     }
 
     #[test]

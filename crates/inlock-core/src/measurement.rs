@@ -34,14 +34,18 @@ pub fn poly2(c: &[f32; 3], x: f32) -> f32 {
     c[0] + x * (c[1] + x * c[2])
 }
 
-/// Checks one amplitude against the gates; returns the flag that rejects it, if any.
+/// Checks one amplitude against the gates (`min_bits`, `sat_bits`: the IEEE-754 bit patterns
+/// of the non-negative thresholds); returns the flag that rejects it, if any. Integer compares
+/// on the bit patterns are exact for non-negative floats and much cheaper than soft-float
+/// compares on the MCU: a set sign bit is `v <= 0`, an all-ones exponent is NaN or infinity.
 #[inline]
-fn amplitude_flag(v: f32, gates: &Gates) -> Option<Health> {
-    if !v.is_finite() {
+fn amplitude_flag(v: f32, min_bits: u32, sat_bits: u32) -> Option<Health> {
+    let bits = v.to_bits();
+    if bits & 0x7f80_0000 == 0x7f80_0000 {
         Some(Health::REJECT_NON_FINITE)
-    } else if !(v > gates.min_amplitude_v) {
+    } else if bits & 0x8000_0000 != 0 || bits <= min_bits {
         Some(Health::REJECT_NON_POSITIVE)
-    } else if v >= gates.adc_full_scale_v - gates.saturation_margin_v {
+    } else if bits >= sat_bits {
         Some(Health::REJECT_SATURATED)
     } else {
         None
@@ -61,11 +65,16 @@ pub fn measure(frame: &OpticalFrame, cal: &Calibration, gates: &Gates) -> Measur
         m.health.insert(Health::REJECT_DEGENERATE);
         return m;
     }
+    // Validated non-negative (Config::validate); max(0) keeps the bit compares exact anyway.
+    let min_bits = gates.min_amplitude_v.max(0.0).to_bits();
+    let sat_bits = (gates.adc_full_scale_v - gates.saturation_margin_v)
+        .max(0.0)
+        .to_bits();
     for j in 0..PD_COUNT {
         let v1 = frame.amplitude_v[j][0];
         let v2 = frame.amplitude_v[j][1];
-        let f1 = amplitude_flag(v1, gates);
-        let f2 = amplitude_flag(v2, gates);
+        let f1 = amplitude_flag(v1, min_bits, sat_bits);
+        let f2 = amplitude_flag(v2, min_bits, sat_bits);
         if let Some(f) = f1 {
             m.health.insert(f);
         } else {
@@ -91,4 +100,50 @@ pub fn measure(frame: &OpticalFrame, cal: &Calibration, gates: &Gates) -> Measur
         }
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bit_compares_match_float_compares() {
+        let (min, sat) = (1e-4f32, 3.29f32);
+        let vals = [
+            f32::NAN,
+            -f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -0.0,
+            0.0,
+            -1e-30,
+            1e-30,
+            1e-4,
+            1.0001e-4,
+            0.5,
+            3.2899,
+            3.29,
+            3.3,
+            1e30,
+            -2.0,
+            f32::MIN_POSITIVE,
+            f32::MAX,
+        ];
+        for v in vals {
+            let expect = if !v.is_finite() {
+                Some(Health::REJECT_NON_FINITE)
+            } else if !(v > min) {
+                Some(Health::REJECT_NON_POSITIVE)
+            } else if v >= sat {
+                Some(Health::REJECT_SATURATED)
+            } else {
+                None
+            };
+            assert_eq!(
+                amplitude_flag(v, min.to_bits(), sat.to_bits()),
+                expect,
+                "{v}"
+            );
+        }
+    }
 }

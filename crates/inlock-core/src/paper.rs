@@ -9,8 +9,8 @@
 //! initialised from the closed-form solvers (§5).
 
 use crate::calibration::Calibration;
-use crate::cf::ComplementaryFilter;
-use crate::config::Config;
+use crate::cf::{ComplementaryFilter, OpticalGeometry};
+use crate::config::{Config, Jacobian};
 use crate::ekf::{Ekf, Observation};
 use crate::measurement::{self, Measurements};
 use crate::quat;
@@ -25,6 +25,12 @@ pub struct PaperEstimator {
     /// `None` when the configured receiver is degenerate (collinear photodiodes): every frame
     /// is then flagged and only the IMU runs.
     heading_sys: Option<HeadingSystem>,
+    optical_geom: OpticalGeometry,
+    /// `1 / (z + z_j)` and its square per photodiode (height known and constant).
+    inv_dz: [f32; PD_COUNT],
+    inv_dz2: [f32; PD_COUNT],
+    /// Paper Jacobian without gating: the six rows collapse exactly into two scalar updates.
+    fused: bool,
     cf: ComplementaryFilter,
     yaw_initialised: bool,
     ekf: Option<Ekf>,
@@ -42,10 +48,16 @@ impl PaperEstimator {
     /// invalid geometry does not panic but flags every frame `REJECT_DEGENERATE`.
     pub fn new(cfg: &Config, cal: &Calibration) -> Self {
         let z = -cfg.height_m;
+        let pds = &cfg.receiver.pd_positions_m;
+        let inv_dz: [f32; PD_COUNT] = core::array::from_fn(|j| 1.0 / (z + pds[j][2]));
         PaperEstimator {
             cfg: cfg.clone(),
             cal: cal.clone(),
-            heading_sys: HeadingSystem::new(&cfg.receiver.pd_positions_m).ok(),
+            heading_sys: HeadingSystem::new(pds).ok(),
+            optical_geom: OpticalGeometry::new(pds),
+            inv_dz,
+            inv_dz2: inv_dz.map(|v| v * v),
+            fused: cfg.ekf.jacobian == Jacobian::Paper && !(cfg.ekf.gate_sigma > 0.0),
             cf: ComplementaryFilter::new(cfg.cf),
             yaw_initialised: false,
             ekf: None,
@@ -84,14 +96,18 @@ impl PaperEstimator {
         &self.last
     }
 
+    /// Finite and within range on every axis. `|v| <= max` as an integer compare of the
+    /// bit patterns with the sign cleared: exact for a finite positive `max`, and NaN and
+    /// infinity (all-ones exponent) compare above any finite `max`.
     fn imu_ok(&self, s: &ImuSample) -> bool {
         let g = &self.cfg.gates;
+        let (gmax, amax) = (g.gyro_max_rad_s.to_bits(), g.accel_max_m_s2.to_bits());
         s.gyro_rad_s
             .iter()
-            .all(|w| w.is_finite() && w.abs() <= g.gyro_max_rad_s)
+            .all(|w| w.to_bits() & 0x7fff_ffff <= gmax)
             && s.accel_m_s2
                 .iter()
-                .all(|a| a.is_finite() && a.abs() <= g.accel_max_m_s2)
+                .all(|a| a.to_bits() & 0x7fff_ffff <= amax)
     }
 
     /// One IMU sample: complementary-filter prediction and accelerometer correction. Returns the
@@ -147,10 +163,7 @@ impl PaperEstimator {
             1.0
         };
         let z = self.z_m();
-        match self
-            .cf
-            .correct_optical(&m.r, &self.cfg.receiver.pd_positions_m, z, gain)
-        {
+        match self.cf.correct_optical(&m.r, &self.optical_geom, z, gain) {
             Ok(_) => {
                 if !self.cf.is_initialised() {
                     // No IMU yet: the filter holds the optical yaw of a level receiver.
@@ -240,12 +253,25 @@ impl PaperEstimator {
 
         let mut used = false;
         if self.yaw_initialised {
-            let obs = Observation::new(&self.cfg.receiver.pd_positions_m, c, s, self.z_m());
+            let obs =
+                Observation::with_inv_dz(&self.cfg.receiver.pd_positions_m, c, s, self.inv_dz);
             match self.ekf.as_mut() {
                 Some(ekf) => {
                     ekf.predict(dt.unwrap_or(0.0), c, s, self.cfg.ekf.velocity_noise_m2_s3);
-                    let (applied, gated) =
-                        ekf.update(&obs, &m.r, &m.ratio_ok, &m.g, &m.tan2_ok, &self.cfg.ekf);
+                    let (applied, gated) = if self.fused {
+                        let applied = ekf.update_paper_fused(
+                            &obs,
+                            &m.r,
+                            &m.ratio_ok,
+                            &m.g,
+                            &m.tan2_ok,
+                            &self.inv_dz2,
+                            &self.cfg.ekf,
+                        );
+                        (applied, 0)
+                    } else {
+                        ekf.update(&obs, &m.r, &m.ratio_ok, &m.g, &m.tan2_ok, &self.cfg.ekf)
+                    };
                     if gated > 0 {
                         health.insert(Health::REJECT_GATE);
                     }

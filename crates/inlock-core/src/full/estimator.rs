@@ -224,7 +224,11 @@ impl FullEstimator {
     fn try_init(&mut self, m: &Meas) -> bool {
         let tilt = self.tilt_rotation();
         // After a loss the gain drift is still what it was: solve with it removed.
-        let c0 = if self.stats.inits > 0 { self.ekf.x[IC] } else { 0.0 };
+        let c0 = if self.stats.inits > 0 {
+            self.ekf.x[IC]
+        } else {
+            0.0
+        };
         let mut mc = *m;
         if c0 != 0.0 {
             let k = libm::expf(-c0);
@@ -272,7 +276,11 @@ impl FullEstimator {
         let (s, c) = libm::sincosf(psi_mid);
         self.cs = rotate_cs([c, s], 0.5 * dpsi);
         let t = self.frame_tilt_r;
-        let rate = if self.imu_dt_accum_s > 0.0 { dpsi / self.imu_dt_accum_s } else { 0.0 };
+        let rate = if self.imu_dt_accum_s > 0.0 {
+            dpsi / self.imu_dt_accum_s
+        } else {
+            0.0
+        };
         let o = self.cfg.mount_offset_m;
         let (vx, vy) = (x[IV] - rate * o[1], rate * o[0]);
         let w = [
@@ -519,7 +527,10 @@ fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
     let (sd, cd) = if d.abs() < 0.1 {
         let d2 = d * d;
         // Error below d⁷/5040 and d⁶/720: < 2e-9 for |d| < 0.1.
-        (d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0))), 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0)))
+        (
+            d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0))),
+            1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0)),
+        )
     } else {
         libm::sincosf(d)
     };

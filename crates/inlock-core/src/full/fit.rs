@@ -21,8 +21,12 @@ pub struct ModelSample {
     pub position_m: [f32; 3],
     /// Reference orientation body → world, `[w, x, y, z]`.
     pub q_wxyz: [f32; 4],
-    /// Measured amplitudes `[pd][led]`, V.
+    /// Measured amplitudes `[pd][led]`, V (NaN = not measured).
     pub amplitude_v: [[f32; MAX_LEDS]; PD_COUNT],
+    /// Optical frame this sample belongs to. With [`FitOptions::profile_common_gain`],
+    /// consecutive samples of one frame (e.g. one per LED slot under time multiplexing) share
+    /// one common-mode beacon gain.
+    pub frame: u32,
 }
 
 /// What the fit may adjust and how it treats the data.
@@ -42,6 +46,11 @@ pub struct FitOptions {
     pub min_amplitude_v: f32,
     /// Channels whose normalised residual exceeds this are outliers (from the second pass on).
     pub outlier_sigma: f64,
+    /// The beacon's common-mode gain drifts (LED power): give every frame its own common log
+    /// gain, eliminated in closed form (profiled out) so only the shape of the amplitude
+    /// pattern fits the geometry; the absolute gains are then set from the mean gain over the
+    /// run (a drift averages out over a long calibration run).
+    pub profile_common_gain: bool,
 }
 
 impl Default for FitOptions {
@@ -54,6 +63,7 @@ impl Default for FitOptions {
             saturation_v: 3.25,
             min_amplitude_v: 0.01,
             outlier_sigma: 5.0,
+            profile_common_gain: false,
         }
     }
 }
@@ -180,6 +190,7 @@ fn unpack(v: &[f64; NP], base: &ModelParams) -> ModelParams {
 }
 
 /// Sample geometry precomputed in f64.
+#[derive(Default)]
 struct Geo {
     pos: [f64; 3],
     r: [[f64; 3]; 3],
@@ -266,6 +277,9 @@ struct Pass {
     cost: f64,
     used: u32,
     rejected: u32,
+    /// Σ (group common log gain × group size), for the absolute scale.
+    scale_sum: f64,
+    scale_n: f64,
 }
 
 struct Noise {
@@ -302,6 +316,131 @@ fn residual(
     if r.is_finite() { Some(r) } else { None }
 }
 
+/// Most channel samples one profiling group holds (3 per LED and photodiode).
+const GROUP_MAX: usize = 2 * PD_COUNT * MAX_LEDS;
+
+/// One usable channel of a group: unweighted log residual (after the group's common gain),
+/// weight, and where it came from.
+#[derive(Clone, Copy, Default)]
+struct Entry {
+    r: f64,
+    w: f64,
+    vm: f64,
+    s: usize,
+    j: usize,
+    i: usize,
+}
+
+/// The entries of one group (consecutive samples of one frame). With `o.profile_common_gain`
+/// the group's common log gain `c* = Σ w² r / Σ w²` is removed from every residual (twice: the
+/// second time without the channels the first pass flagged as outliers). Returns the entries,
+/// their count, `c*` and the number rejected.
+#[allow(clippy::too_many_arguments)]
+fn group_entries(
+    v: &[f64; NP],
+    base: &ModelParams,
+    n: usize,
+    group: &[ModelSample],
+    geos: &[Geo],
+    o: &FitOptions,
+    noise: &Noise,
+    out: &mut [Entry; GROUP_MAX],
+) -> (usize, f64, u32) {
+    let unit = Noise {
+        rel2: 1.0,
+        abs2: 0.0,
+        cutoff: f64::INFINITY,
+    };
+    let mut k = 0;
+    let mut rejected = 0;
+    for (si, smp) in group.iter().enumerate() {
+        for j in 0..PD_COUNT {
+            for i in 0..n {
+                let vm = smp.amplitude_v[j][i];
+                if vm.is_nan() {
+                    continue;
+                }
+                if !usable(vm, o) || k >= GROUP_MAX {
+                    rejected += 1;
+                    continue;
+                }
+                let vm = f64::from(vm);
+                let Some(r) = residual(v, base, &geos[si], vm, j, i, &unit) else {
+                    rejected += 1;
+                    continue;
+                };
+                out[k] = Entry {
+                    r,
+                    w: noise.weight(vm),
+                    vm,
+                    s: si,
+                    j,
+                    i,
+                };
+                k += 1;
+            }
+        }
+    }
+    let mut c = 0.0;
+    if o.profile_common_gain {
+        let mean = |e: &[Entry]| {
+            let (mut a, mut b) = (0.0, 0.0);
+            for x in e {
+                a += x.w * x.w * x.r;
+                b += x.w * x.w;
+            }
+            if b > 0.0 { a / b } else { 0.0 }
+        };
+        c = mean(&out[..k]);
+        // Drop outliers relative to the first estimate, then re-estimate.
+        let mut m = 0;
+        for t in 0..k {
+            if (out[t].w * (out[t].r - c)).abs() <= noise.cutoff {
+                out[m] = out[t];
+                m += 1;
+            } else {
+                rejected += 1;
+            }
+        }
+        k = m;
+        if k < 2 {
+            return (0, 0.0, rejected + k as u32);
+        }
+        c = mean(&out[..k]);
+        for e in out[..k].iter_mut() {
+            e.r -= c;
+        }
+    } else {
+        let mut m = 0;
+        for t in 0..k {
+            if (out[t].w * out[t].r).abs() <= noise.cutoff {
+                out[m] = out[t];
+                m += 1;
+            } else {
+                rejected += 1;
+            }
+        }
+        k = m;
+    }
+    (k, c, rejected)
+}
+
+/// Visits the sample groups: runs of consecutive samples with the same `frame` when profiling
+/// the common gain, single samples otherwise.
+fn for_each_group(samples: &[ModelSample], o: &FitOptions, mut f: impl FnMut(&[ModelSample])) {
+    let mut a = 0;
+    while a < samples.len() {
+        let mut b = a + 1;
+        if o.profile_common_gain {
+            while b < samples.len() && samples[b].frame == samples[a].frame && b - a < MAX_LEDS {
+                b += 1;
+            }
+        }
+        f(&samples[a..b]);
+        a = b;
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn accumulate(
     v: &[f64; NP],
@@ -316,53 +455,88 @@ fn accumulate(
         cost: 0.0,
         used: 0,
         rejected: 0,
+        scale_sum: 0.0,
+        scale_n: 0.0,
     };
     let mut normal = jtj;
-    for s in samples {
-        let g = geo(s);
-        for j in 0..PD_COUNT {
-            for i in 0..lay.n {
-                let vm = s.amplitude_v[j][i];
-                if !usable(vm, o) {
-                    pass.rejected += 1;
-                    continue;
+    let unit = Noise {
+        rel2: 1.0,
+        abs2: 0.0,
+        cutoff: f64::INFINITY,
+    };
+    let mut entries = [Entry::default(); GROUP_MAX];
+    for_each_group(samples, o, |group| {
+        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
+        for (g, smp) in geos.iter_mut().zip(group.iter()) {
+            *g = geo(smp);
+        }
+        let (k, c, rej) = group_entries(v, base, lay.n, group, &geos, o, noise, &mut entries);
+        pass.rejected += rej;
+        if k == 0 {
+            return;
+        }
+        pass.scale_sum += c * k as f64;
+        pass.scale_n += k as f64;
+        for e in &entries[..k] {
+            let rw = e.w * e.r;
+            pass.cost += rw * rw;
+            pass.used += 1;
+        }
+        let Some((a, b)) = normal.as_mut() else {
+            return;
+        };
+        // Dense Jacobian rows of the unweighted residuals, then the profiled weighted rows.
+        let mut jr = [[0.0f64; NP]; GROUP_MAX];
+        let mut wmean = [0.0f64; NP];
+        let mut w2 = 0.0;
+        for (t, e) in entries[..k].iter().enumerate() {
+            let g = &geos[e.s];
+            let mut idx = [0usize; 8];
+            let n = relevant(lay, e.j, e.i, &mut idx);
+            for &kk in &idx[..n] {
+                let h = 1e-6 * (1.0 + v[kk].abs());
+                let mut vp = *v;
+                vp[kk] += h;
+                let mut vn = *v;
+                vn[kk] -= h;
+                let r0 = e.r;
+                let rp = residual(&vp, base, g, e.vm, e.j, e.i, &unit).unwrap_or(r0);
+                let rn = residual(&vn, base, g, e.vm, e.j, e.i, &unit).unwrap_or(r0);
+                jr[t][kk] = (rp - rn) / (2.0 * h);
+            }
+            if o.profile_common_gain {
+                for kk in 0..NP {
+                    wmean[kk] += e.w * e.w * jr[t][kk];
                 }
-                let vm = f64::from(vm);
-                let Some(r) = residual(v, base, &g, vm, j, i, noise) else {
-                    pass.rejected += 1;
-                    continue;
-                };
-                if r.abs() > noise.cutoff {
-                    pass.rejected += 1;
-                    continue;
+                w2 += e.w * e.w;
+            }
+        }
+        if w2 > 0.0 {
+            for m in wmean.iter_mut() {
+                *m /= w2;
+            }
+        }
+        for (t, e) in entries[..k].iter().enumerate() {
+            let mut row = [0.0f64; NP];
+            let mut nz = [0usize; NP];
+            let mut cnt = 0;
+            for kk in 0..NP {
+                let d = e.w * (jr[t][kk] - wmean[kk]);
+                if d != 0.0 {
+                    row[kk] = d;
+                    nz[cnt] = kk;
+                    cnt += 1;
                 }
-                pass.cost += r * r;
-                pass.used += 1;
-                if let Some((a, b)) = normal.as_mut() {
-                    let mut idx = [0usize; 8];
-                    let n = relevant(lay, j, i, &mut idx);
-                    let mut jac = [0.0f64; 8];
-                    for t in 0..n {
-                        let k = idx[t];
-                        let h = 1e-6 * (1.0 + v[k].abs());
-                        let mut vp = *v;
-                        vp[k] += h;
-                        let mut vn = *v;
-                        vn[k] -= h;
-                        let rp = residual(&vp, base, &g, vm, j, i, noise).unwrap_or(r);
-                        let rn = residual(&vn, base, &g, vm, j, i, noise).unwrap_or(r);
-                        jac[t] = (rp - rn) / (2.0 * h);
-                    }
-                    for t in 0..n {
-                        b[idx[t]] += jac[t] * r;
-                        for u in 0..n {
-                            a[idx[t]][idx[u]] += jac[t] * jac[u];
-                        }
-                    }
+            }
+            let rw = e.w * e.r;
+            for &p in &nz[..cnt] {
+                b[p] += row[p] * rw;
+                for &q in &nz[..cnt] {
+                    a[p][q] += row[p] * row[q];
                 }
             }
         }
-    }
+    });
     pass
 }
 
@@ -490,34 +664,38 @@ fn estimate_noise(
         cutoff: f64::INFINITY,
     };
     let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-    for s in samples {
-        let g = geo(s);
-        for j in 0..PD_COUNT {
-            for i in 0..n {
-                let vm = s.amplitude_v[j][i];
-                if !usable(vm, o) {
-                    continue;
-                }
-                let vm = f64::from(vm);
-                let Some(r) = residual(v, base, &g, vm, j, i, &unit) else {
-                    continue;
-                };
-                let x = 1.0 / (vm * vm);
-                // Weighted least squares: var(r²) ∝ (E r²)², so weight by the prior variance⁻².
-                let e = prior.0 + prior.1 * x;
-                if r * r > cutoff_sigma * cutoff_sigma * e {
-                    continue;
-                }
-                let wt = 1.0 / (e * e);
-                let y = r * r;
-                s1 += wt;
-                sx += wt * x;
-                sxx += wt * x * x;
-                sy += wt * y;
-                sxy += wt * x * y;
-            }
+    let nz = Noise {
+        rel2: prior.0,
+        abs2: prior.1,
+        cutoff: cutoff_sigma,
+    };
+    let mut entries = [Entry::default(); GROUP_MAX];
+    let _ = &unit;
+    for_each_group(samples, o, |group| {
+        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
+        for (g, smp) in geos.iter_mut().zip(group.iter()) {
+            *g = geo(smp);
         }
-    }
+        let (k, _, _) = group_entries(v, base, n, group, &geos, o, &nz, &mut entries);
+        // Removing the group's mean takes one degree of freedom from its k residuals.
+        let dof = if o.profile_common_gain && k > 1 {
+            k as f64 / (k as f64 - 1.0)
+        } else {
+            1.0
+        };
+        for e in &entries[..k] {
+            let x = 1.0 / (e.vm * e.vm);
+            // Weighted least squares: var(r²) ∝ (E r²)², so weight by the prior variance⁻².
+            let ev = prior.0 + prior.1 * x;
+            let wt = 1.0 / (ev * ev);
+            let y = e.r * e.r * dof;
+            s1 += wt;
+            sx += wt * x;
+            sxx += wt * x * x;
+            sy += wt * y;
+            sxy += wt * x * y;
+        }
+    });
     let det = s1 * sxx - sx * sx;
     let (mut a, mut b) = if det.abs() > 1e-30 {
         ((sy * sxx - sx * sxy) / det, (s1 * sxy - sx * sy) / det)
@@ -602,6 +780,16 @@ pub fn fit_model(
         };
         iterations += lm(&mut v, init, &lay, samples, o, &noise)?;
     }
+    if o.profile_common_gain {
+        // Absolute gains: the frames' common log gains average to zero over the run.
+        let p = accumulate(&v, init, &lay, samples, o, &noise, None);
+        if p.scale_n > 0.0 {
+            let m = p.scale_sum / p.scale_n;
+            for i in 0..n {
+                v[Layout::led(i)] += m;
+            }
+        }
+    }
     let params = unpack(&v, init);
     if params
         .leds
@@ -611,45 +799,29 @@ pub fn fit_model(
     {
         return Err(ModelFitError::Diverged);
     }
-    // Residual report per channel, unweighted, inliers of the final pass.
+    // Residual report per channel, unweighted (after the frame's common gain when profiled),
+    // inliers of the final pass.
     let mut sum_ln = [[0.0f64; MAX_LEDS]; PD_COUNT];
     let mut sum_v = [[0.0f64; MAX_LEDS]; PD_COUNT];
     let mut cnt = [[0u32; MAX_LEDS]; PD_COUNT];
     let mut used = 0u32;
     let mut rejected = 0u32;
-    let unit = Noise {
-        rel2: 1.0,
-        abs2: 0.0,
-        cutoff: f64::INFINITY,
-    };
-    for s in samples {
-        let g = geo(s);
-        for j in 0..PD_COUNT {
-            for i in 0..n {
-                let vm = s.amplitude_v[j][i];
-                let ok = usable(vm, o);
-                let vm = f64::from(vm);
-                let wr = if ok {
-                    residual(&v, init, &g, vm, j, i, &noise)
-                } else {
-                    None
-                };
-                match (
-                    wr,
-                    residual(&v, init, &g, vm, j, i, &unit),
-                    predict(&v, init, &g, j, i),
-                ) {
-                    (Some(w), Some(r), Some(p)) if w.abs() <= noise.cutoff => {
-                        sum_ln[j][i] += r * r;
-                        sum_v[j][i] += (vm - p) * (vm - p);
-                        cnt[j][i] += 1;
-                        used += 1;
-                    }
-                    _ => rejected += 1,
-                }
-            }
+    let mut entries = [Entry::default(); GROUP_MAX];
+    for_each_group(samples, o, |group| {
+        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
+        for (g, smp) in geos.iter_mut().zip(group.iter()) {
+            *g = geo(smp);
         }
-    }
+        let (k, _, rej) = group_entries(&v, init, n, group, &geos, o, &noise, &mut entries);
+        rejected += rej;
+        for e in &entries[..k] {
+            sum_ln[e.j][e.i] += e.r * e.r;
+            let dv = e.vm * (1.0 - libm::exp(-e.r));
+            sum_v[e.j][e.i] += dv * dv;
+            cnt[e.j][e.i] += 1;
+            used += 1;
+        }
+    });
     let mut cal = ModelCalibration::nominal(params);
     cal.noise_rel = libm::sqrt(noise.rel2) as f32;
     cal.noise_abs_v = libm::sqrt(noise.abs2) as f32;

@@ -231,12 +231,24 @@ fn calibration_samples(truth: &ModelParams, seed: u64) -> Vec<ModelSample> {
         let mut it = run.truth.iter();
         for inp in &run.inputs {
             if let Input::Optical(f) = inp
-                && let Some((_, tp)) = it.next()
+                && let Some((t_us, tp)) = it.next()
             {
+                // A common-mode beacon gain drift (LED power), ±5 % over 17 s, which the fit
+                // must separate from the geometry.
+                let t_s = *t_us as f64 * 1e-6 + 100.0 * k as f64;
+                let gain = 1.0 + 0.05 * libm::sin(2.0 * core::f64::consts::PI * t_s / 17.0);
+                let mut amp = f.amplitude_v;
+                for v in amp.iter_mut().flatten() {
+                    // Clipped values stay clipped (the twin clips before this drift is applied).
+                    if *v < 3.29 {
+                        *v = ((f64::from(*v) * gain) as f32).min(3.3);
+                    }
+                }
                 out.push(ModelSample {
                     position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
                     q_wxyz: q32(tp.q),
-                    amplitude_v: f.amplitude_v,
+                    amplitude_v: amp,
+                    frame: out.len() as u32,
                 });
             }
         }
@@ -343,16 +355,18 @@ fn tilt_quaternion_maps_up_to_z() {
     }
 }
 
+fn drift_options() -> FitOptions {
+    FitOptions {
+        profile_common_gain: true,
+        ..FitOptions::default()
+    }
+}
+
 #[test]
 fn fit_recovers_the_true_beacon() {
     let truth = true_model(2);
     let samples = calibration_samples(&truth, 7);
-    let cal = fit_model(
-        &samples,
-        &ModelParams::paper_default(2),
-        &FitOptions::default(),
-    )
-    .expect("fit");
+    let cal = fit_model(&samples, &ModelParams::paper_default(2), &drift_options()).expect("fit");
     let p = cal.params;
     // With 1 % / 2 mV noise over ~4000 frames the parameters are determined to well below these.
     for i in 0..2 {
@@ -405,7 +419,9 @@ fn fit_recovers_the_true_beacon() {
     // amplitudes (< 0.06 for V > 0.04 V).
     for j in 0..PD_COUNT {
         let r1 = cal.residual_rms_ln[j][0];
-        assert!(r1 > 0.009 && r1 < 0.0125, "LED1 residual pd {j}: {r1}");
+        // Profiling the frame's common gain removes one of its six degrees of freedom:
+        // 1 % × sqrt(5/6) ≈ 0.0091 expected.
+        assert!(r1 > 0.0075 && r1 < 0.0125, "LED1 residual pd {j}: {r1}");
         let r2 = cal.residual_rms_ln[j][1];
         assert!(r2 > r1 && r2 < 0.06, "LED2 residual pd {j}: {r2}");
     }
@@ -483,7 +499,7 @@ fn calibrated(leds: u8) -> ModelCalibration {
     fit_model(
         &samples,
         &ModelParams::paper_default(leds),
-        &FitOptions::default(),
+        &drift_options(),
     )
     .expect("fit")
 }

@@ -276,10 +276,12 @@ fn main() -> ! {
                     gyro_rad_s: [g0, g1, g2],
                     accel_m_s2: [a0, a1, a2],
                 };
+                // black_box on the input after t0 and on the result before t1: the call can
+                // be neither hoisted above nor sunk below the two SysTick reads.
                 let t0 = now();
                 let h = est.push_imu(core::hint::black_box(&s));
+                core::hint::black_box(&h);
                 let t1 = now();
-                core::hint::black_box(h);
                 imu_ticks += elapsed(t0, t1);
                 n_imu += 1;
             }
@@ -303,6 +305,7 @@ fn main() -> ! {
                 };
                 let t0 = now();
                 let e = est.push_optical(core::hint::black_box(&f));
+                core::hint::black_box(&e);
                 let t1 = now();
                 write_estimate(out, &e, elapsed(t0, t1), imu_ticks, n_imu);
                 imu_ticks = 0;

@@ -41,6 +41,12 @@ static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult, 4>>> =
     Mutex::new(RefCell::new(heapless::Deque::new()));
 static SLOTS_DROPPED: AtomicU32 = AtomicU32::new(0);
 
+/// postcard bytes of the start-up configuration and calibration (see build.rs).
+static EMBEDDED_CONFIG: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/config.postcard"));
+/// See [`EMBEDDED_CONFIG`].
+static EMBEDDED_CALIBRATION: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/calibration.postcard"));
+
 /// Sample period, µs (exact at the 36 MHz bus: 9000 ticks).
 const SAMPLE_PERIOD_US: u64 = 1_000_000 / SAMPLE_RATE_HZ as u64;
 
@@ -118,13 +124,16 @@ fn main() -> ! {
     let imu = imu::Imu::new(i2c, pit::Delay::new(clocks.bus_hz));
     watchdog::feed();
 
-    // The paper configuration and a calibration from the model (no measured one on the board
-    // yet); the host can replace the configuration with SetConfig.
-    let cfg = Config::paper_default();
-    let filter = match Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0) {
-        Ok(cal) => CoreFilter::new(&cfg, cal),
-        Err(_) => panic!("model calibration failed for the paper defaults"),
+    // The configuration and calibration embedded by build.rs (data/config/paper.toml and
+    // data/calibration/paper-sim.toml, checked when the firmware was built); the host can
+    // replace the configuration with SetConfig.
+    let (Ok(cfg), Ok(cal)) = (
+        postcard::from_bytes::<Config>(EMBEDDED_CONFIG),
+        postcard::from_bytes::<Calibration>(EMBEDDED_CALIBRATION),
+    ) else {
+        panic!("embedded configuration or calibration does not decode");
     };
+    let filter = CoreFilter::new(&cfg, cal);
     watchdog::feed();
 
     let imu_ready = imu.ready();

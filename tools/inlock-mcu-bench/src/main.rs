@@ -47,6 +47,9 @@ struct Args {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+    /// Run QEMU in this directory and keep the harness's input and output files there.
+    #[arg(long, value_name = "DIR")]
+    keep: Option<PathBuf>,
 }
 
 /// `seconds` of a level receiver driving a 0.5 m circle around (0, 0.9) m at 0.2 m/s: IMU at
@@ -113,8 +116,15 @@ fn main() -> Result<()> {
     if optical == 0 {
         bail!("{source} holds no optical frame");
     }
-    let dir = tempfile::tempdir().context("temporary directory for QEMU")?;
-    let input_path = dir.path().join(INPUT_FILE);
+    let tmp = tempfile::tempdir().context("temporary directory for QEMU")?;
+    let dir = match &args.keep {
+        Some(d) => {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            d.clone()
+        }
+        None => tmp.path().to_path_buf(),
+    };
+    let input_path = dir.join(INPUT_FILE);
     std::fs::write(&input_path, encode_inputs(&cfg, &cal, &inputs)?)
         .with_context(|| format!("writing {}", input_path.display()))?;
     eprintln!(
@@ -127,7 +137,7 @@ fn main() -> Result<()> {
     let text = run_qemu(
         &args.qemu,
         &harness,
-        dir.path(),
+        &dir,
         Duration::from_secs(args.timeout_s),
     )?;
     let run = parse_output(&text)?;

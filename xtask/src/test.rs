@@ -32,6 +32,9 @@ impl Ctx {
     }
 }
 
+/// What a step runs.
+pub type Action = Box<dyn Fn(&Ctx) -> Result<()>>;
+
 /// One check.
 pub struct Step {
     /// Shown in the log and the summary, e.g. `test inlock-core`.
@@ -39,7 +42,7 @@ pub struct Step {
     /// Needs real external programs and is skipped (and said so) by `--quick`.
     pub external: bool,
     /// The check itself.
-    pub action: Box<dyn Fn(&Ctx) -> Result<()>>,
+    pub action: Action,
 }
 
 impl Step {
@@ -50,7 +53,6 @@ impl Step {
             action: Box::new(action),
         }
     }
-    #[allow(dead_code)] // used as the external checks land
     pub fn external(
         name: impl Into<String>,
         action: impl Fn(&Ctx) -> Result<()> + 'static,

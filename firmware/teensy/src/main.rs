@@ -25,7 +25,8 @@ use cortex_m_rt::entry;
 use inlock_core::{Calibration, Config, ImuSample};
 use inlock_fw_logic::app::{App, SAMPLE_RATE_HZ, SlotSampler};
 use inlock_fw_logic::envelope::SlotResult;
-use inlock_fw_logic::hw::{Board, CoreFilter, ImuError, config_hash};
+use inlock_fw_logic::hw::{Board, CoreFilter, ImuError};
+use inlock_fw_logic::link::fnv1a32;
 use mk20d7_pac as pac;
 
 /// The sampler and its ADC, owned by the PIT0 interrupt once started.
@@ -157,7 +158,8 @@ fn main() -> ! {
 
     let now = board.now_us();
     let led_count = cfg.beacon.led_count().min(2) as u8;
-    let mut app = App::new(filter, uart, now, config_hash(&cfg), led_count);
+    // The hash of the bytes as embedded (= postcard of `cfg`): no serialiser in flash.
+    let mut app = App::new(filter, uart, now, fnv1a32(EMBEDDED_CONFIG), led_count);
     app.log(
         now,
         inlock_wire::LogLevel::Info,

@@ -202,7 +202,55 @@ impl Ekf {
         if gate_sigma > 0.0 && nu * nu > gate_sigma * gate_sigma * S {
             return ScalarUpdate::Gated;
         }
-        self.joseph(u, S, nu)
+        self.joseph_product(u, hx, hy, S, r, nu)
+    }
+
+    /// The Joseph form evaluated as products, `W = (I - K H) P`, `P' = W (I - K H)ᵀ + K r Kᵀ`,
+    /// for a general row H (non-zero in x and y): each term is a product of positive
+    /// semi-definite factors, which keeps P positive-definite in f32 where the rank-one
+    /// downdate can lose it (rows that carry much more information than the prior, as the
+    /// full Jacobian's range rows do). Mirrored by averaging, so P stays exactly symmetric.
+    fn joseph_product(
+        &mut self,
+        u: [f32; 4],
+        hx: f32,
+        hy: f32,
+        S: f32,
+        r: f32,
+        nu: f32,
+    ) -> ScalarUpdate {
+        let inv_s = 1.0 / S;
+        let K = [u[0] * inv_s, u[1] * inv_s, u[2] * inv_s, u[3] * inv_s];
+        let mut W = self.P;
+        for i in 0..4 {
+            for j in 0..4 {
+                W[i][j] = self.P[i][j] - K[i] * u[j];
+            }
+        }
+        let w = [
+            hx * W[0][0] + hy * W[0][2],
+            hx * W[1][0] + hy * W[1][2],
+            hx * W[2][0] + hy * W[2][2],
+            hx * W[3][0] + hy * W[3][2],
+        ];
+        let mut Pn = W;
+        for i in 0..4 {
+            for j in 0..4 {
+                Pn[i][j] = W[i][j] - w[i] * K[j] + r * K[i] * K[j];
+            }
+        }
+        for i in 0..4 {
+            for j in 0..i {
+                let v = 0.5 * (Pn[i][j] + Pn[j][i]);
+                Pn[i][j] = v;
+                Pn[j][i] = v;
+            }
+        }
+        self.P = Pn;
+        for i in 0..4 {
+            self.x[i] += K[i] * nu;
+        }
+        ScalarUpdate::Applied
     }
 
     /// The six-measurement update of eqs. 49–58. `r`, `g` and their validity come from

@@ -235,6 +235,37 @@ impl Image {
     }
 }
 
+/// The firmware's interrupt handlers and their IRQ numbers (MK20DX256 vector table, from
+/// mk20d7-pac's `Interrupt`): each vector must point at the handler, not at DefaultHandler.
+pub const HANDLERS: [(&str, u32); 2] = [("UART0_RX_TX", 45), ("PIT0", 68)];
+
+/// Checks that the vector table entries of [`HANDLERS`] hold those functions (Thumb bit set).
+pub fn check_handlers(elf_bytes: &[u8], image: &Image) -> Result<()> {
+    use object::{Object, ObjectSymbol};
+    let elf = ElfFile32::<object::LittleEndian>::parse(elf_bytes).context("not a 32-bit LE ELF")?;
+    for (name, irq) in HANDLERS {
+        let sym = elf
+            .symbols()
+            .find(|s| s.name() == Ok(name))
+            .with_context(|| format!("no `{name}` symbol: the interrupt handler is missing"))?;
+        let at = 0x40 + 4 * irq;
+        let b: Vec<u8> = (at..at + 4)
+            .map(|a| {
+                image
+                    .byte_at(a)
+                    .with_context(|| format!("vector {irq} at {a:#x} missing"))
+            })
+            .collect::<Result<_>>()?;
+        let vector = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        ensure!(
+            vector == (sym.address() as u32 | 1),
+            "IRQ {irq} vector is {vector:#010x}, but {name} is at {:#010x}",
+            sym.address()
+        );
+    }
+    Ok(())
+}
+
 /// Builds, checks and writes the hex to `path`; returns the checked image.
 pub fn write_checked_hex(path: &Path) -> Result<Image> {
     let elf = build_release()?;
@@ -338,6 +369,20 @@ pub fn test_steps() -> Vec<Step> {
         Step::new("firmware release build + image checks", |_| {
             let path = check_dir().join("inlock-firmware.hex");
             let image = write_checked_hex(&path)?;
+            // The handler check must notice a vector that does not point at its handler.
+            let elf = std::fs::read(firmware_elf())?;
+            let mut wrong = image.clone();
+            let pit0 = 0x40 + 4 * 68;
+            let seg = wrong
+                .segments
+                .iter_mut()
+                .find(|s| s.addr <= pit0 && pit0 < s.addr + s.data.len() as u32)
+                .context("no segment holds the vector table")?;
+            seg.data[(pit0 - seg.addr) as usize] ^= 0x10;
+            ensure!(
+                check_handlers(&elf, &wrong).is_err(),
+                "a wrong PIT0 vector passed the check"
+            );
             // The checker itself must reject a secured FSEC and an oversized image.
             let mut secured = image.clone();
             let seg = secured

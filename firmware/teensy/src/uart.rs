@@ -31,6 +31,8 @@ const C2_RE: u8 = 1 << 2;
 const S1_TDRE: u8 = 1 << 7;
 const S1_TC: u8 = 1 << 6;
 const S1_RDRF: u8 = 1 << 5;
+const PFIFO_RXFE: u8 = 1 << 3;
+const CFIFO_RXFLUSH: u8 = 1 << 6;
 const S1_ERRORS: u8 = (1 << 3) | (1 << 2) | (1 << 1) | (1 << 0); // OR, NF, FE, PF
 /// PCR: MUX = 3 (UART0 on PTB16/PTB17).
 const PCR_MUX_ALT3: u32 = 3 << 8;
@@ -75,7 +77,12 @@ pub fn init(
     uart.bdl().write(|w| unsafe { w.bits(div.sbr as u8) });
     uart.c4().write(|w| unsafe { w.bits(div.brfa & 0x1F) });
     uart.c1().write(|w| unsafe { w.bits(0) }); // 8 data bits, no parity
-    uart.pfifo().write(|w| unsafe { w.bits(0) }); // FIFOs off: one interrupt per byte
+    // Receive FIFO on (8 bytes = 170 µs at 460.8 kBd), so that the ADC interrupt's critical
+    // section (~15 µs) can never overrun the receiver; transmit FIFO off (one TDRE per byte).
+    // PFIFO may only change while TE and RE are off (C2 = 0 above).
+    uart.pfifo().write(|w| unsafe { w.bits(PFIFO_RXFE) });
+    uart.cfifo().write(|w| unsafe { w.bits(CFIFO_RXFLUSH) });
+    uart.rwfifo().write(|w| unsafe { w.bits(1) }); // RDRF as soon as one byte waits
     cortex_m::interrupt::free(|cs| ISR_ENDS.borrow(cs).replace(Some((isr_tx, isr_rx))));
     uart.c2()
         .write(|w| unsafe { w.bits(C2_TE | C2_RE | C2_RIE) });
@@ -119,13 +126,21 @@ extern "C" fn UART0_RX_TX() {
             uart.c2().write(|w| unsafe { w.bits(0) });
             return;
         };
-        let s1 = uart.s1().read().bits();
-        // Reading S1 then D clears RDRF and the error flags.
-        if s1 & (S1_RDRF | S1_ERRORS) != 0 {
+        // Drain the receive FIFO; reading S1 then D pops a byte and clears the error flags.
+        // (D is only read while RCFIFO counts a byte: reading an empty FIFO underflows it.)
+        let mut s1 = uart.s1().read().bits();
+        while uart.rcfifo().read().bits() > 0 {
             let byte = uart.d().read().bits();
             if s1 & S1_ERRORS != 0 || !rx.push(byte) {
                 RX_LOST.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
             }
+            s1 = uart.s1().read().bits();
+        }
+        if s1 & S1_ERRORS != 0 && s1 & S1_RDRF == 0 {
+            // An overrun with the FIFO already drained: S1 then D clears it.
+            let _ = uart.d().read().bits();
+            RX_LOST.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+            uart.cfifo().write(|w| unsafe { w.bits(CFIFO_RXFLUSH) });
         }
         if s1 & S1_TDRE != 0 && uart.c2().read().bits() & C2_TIE != 0 {
             match tx.pop() {

@@ -13,8 +13,9 @@ pub const TEENSY_USB_VID: u16 = 0x16C0;
 pub const TEENSY_USB_PID: u16 = 0x0483;
 /// Longest log text, bytes.
 pub const LOG_TEXT_MAX: usize = 96;
-/// Longest configuration carried by [`SetConfig`], bytes.
-pub const SET_CONFIG_MAX: usize = 192;
+/// Longest configuration carried by [`SetConfig`], bytes (the postcard form of
+/// `inlock_core::Config` with its full-mode section is about 280 bytes; room to grow).
+pub const SET_CONFIG_MAX: usize = 512;
 
 /// A frame as it is serialised: a sequence number (per direction, wrapping) and one message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -89,8 +89,8 @@ pub const MAX_PAYLOAD_LEN: usize = max(
 
 // The numbers other code relies on, pinned: a change here is a protocol change to announce.
 const _: () = assert!(DEVICE_MAX_FRAME_LEN == 120);
-const _: () = assert!(HOST_MAX_FRAME_LEN == 211);
-// One COBS code byte suffices below 254 bytes; the firmware's buffers assume frames this short.
-const _: () = assert!(MAX_PAYLOAD_LEN < 254);
+const _: () = assert!(HOST_MAX_FRAME_LEN == 533);
+// Device frames need one COBS code byte (payload below 254 bytes).
+const _: () = assert!(<DeviceMsg as WireMessage>::MAX_POSTCARD_LEN + CRC_LEN < 254);
 // A device frame leaves the 460 800 Bd UART (10 bits per byte) in well under a millisecond.
 const _: () = assert!(DEVICE_MAX_FRAME_LEN * 10 * 1_000_000 / 460_800 < 3_000);

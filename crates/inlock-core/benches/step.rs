@@ -36,7 +36,7 @@ impl Bench {
                     0.5 * a.cos(),
                     0.9 + 0.5 * a.sin(),
                     -cfg.height_m,
-                    a + 1.5708,
+                    a + std::f32::consts::FRAC_PI_2,
                 );
                 amplitudes(&cfg.beacon, &cfg.receiver, &pose)
             })

@@ -12,7 +12,13 @@ use crate::size::{CRC_LEN, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, WireMessage};
 
 /// CRC-32/ISO-HDLC (polynomial 0x04C11DB7 reflected, init and xorout 0xFFFFFFFF; zlib's crc32).
 /// One 256-entry table (1 KiB), small enough for the MCU.
-pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+#[cfg(not(feature = "fast-crc"))]
+pub static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// CRC-32/ISO-HDLC, slice-by-16 (16 KiB of tables, several times faster; same values). Feature
+/// `fast-crc`, for the host.
+#[cfg(feature = "fast-crc")]
+pub static CRC32: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
 
 /// Why a frame could not be encoded.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -182,10 +182,10 @@ enum Cmd {
         #[arg(long, default_value_t = 4)]
         heights: usize,
         /// Area centre x,y, m.
-        #[arg(long, value_delimiter = ',', default_value = "0.0,1.0")]
+        #[arg(long, value_delimiter = ',', default_value = "0.0,0.8")]
         center: Vec<f64>,
         /// Area size x,y, m.
-        #[arg(long, value_delimiter = ',', default_value = "1.6,0.7")]
+        #[arg(long, value_delimiter = ',', default_value = "1.0,0.5")]
         size: Vec<f64>,
         /// LED2 tilt range min,max,steps (rad).
         #[arg(long, value_delimiter = ',', default_value = "0.05,0.8,31")]

@@ -112,17 +112,17 @@ impl CellResult {
 pub fn trajectory_overrides(kind: &str) -> Result<Vec<String>, String> {
     let t = match kind {
         "figure_eight" => {
-            r#"trajectory={kind="figure_eight", center_m=[0.0, 1.0], length_m=1.6, width_m=0.7}"#
+            r#"trajectory={kind="figure_eight", center_m=[0.0, 0.8], length_m=1.0, width_m=0.5}"#
         }
-        "circle" => r#"trajectory={kind="circle", center_m=[0.0, 1.0], radius_m=0.35}"#,
+        "circle" => r#"trajectory={kind="circle", center_m=[0.0, 0.8], radius_m=0.25}"#,
         "line" => {
-            r#"trajectory={kind="line", center_m=[0.0, 1.0], length_m=1.6, direction_rad=0.0}"#
+            r#"trajectory={kind="line", center_m=[0.0, 0.8], length_m=1.0, direction_rad=0.0}"#
         }
         "lawnmower" => {
-            r#"trajectory={kind="lawnmower", center_m=[0.0, 1.0], size_m=[1.6, 0.7], spacing_m=0.2}"#
+            r#"trajectory={kind="lawnmower", center_m=[0.0, 0.8], size_m=[1.0, 0.5], spacing_m=0.125}"#
         }
         "random_waypoints" => {
-            r#"trajectory={kind="random_waypoints", center_m=[0.0, 1.0], size_m=[1.6, 0.7], count=12}"#
+            r#"trajectory={kind="random_waypoints", center_m=[0.0, 0.8], size_m=[1.0, 0.5], count=12}"#
         }
         other => {
             return Err(format!(

@@ -19,6 +19,7 @@
 //! | `/inlock/hello`, `/inlock/imu`, `/inlock/optical`, `/inlock/estimate`, `/inlock/status`, `/inlock/log`, `/inlock/pong` | `json` | `jsonschema` | the decoded message, field names as in `inlock_wire` |
 //! | `/inlock/pose` | `cdr` | `ros2msg` `geometry_msgs/msg/PoseWithCovarianceStamped` | the device estimate, frame `map` |
 //! | `/inlock/ground_truth` | `json` | `jsonschema` | [`GroundTruth`] (motion capture or simulator) |
+//! | `/inlock/ground_truth/pose` | `cdr` | `ros2msg` `geometry_msgs/msg/PoseStamped` | the same, frame `map` |
 //! | `/inlock/rejected` | `json` | `jsonschema` | bytes that failed verification, with the cause |
 //! | `/inlock/link` | `json` | `jsonschema` | link events: disconnects, reconnects, the gap |
 //! | `/inlock/replay/estimate`, `/inlock/replay/pose` | as above | | estimates recomputed on the host (`inlock estimate`) |
@@ -51,6 +52,8 @@ pub const RAW_ENCODING: &str = "inlock-wire";
 pub const TOPIC_POSE: &str = "/inlock/pose";
 /// Topic of the ground truth.
 pub const TOPIC_GROUND_TRUTH: &str = "/inlock/ground_truth";
+/// Topic of the ground truth as ROS 2 `geometry_msgs/msg/PoseStamped`.
+pub const TOPIC_GROUND_TRUTH_POSE: &str = "/inlock/ground_truth/pose";
 /// Topic of rejected bytes.
 pub const TOPIC_REJECTED: &str = "/inlock/rejected";
 /// Topic of link events.
@@ -223,6 +226,7 @@ struct Channels {
     pong: u16,
     pose: u16,
     ground_truth: u16,
+    ground_truth_pose: u16,
     rejected: u16,
     link: u16,
     replay_estimate: u16,
@@ -542,6 +546,16 @@ impl RecordingWriter {
         let replay_pose = w
             .add_channel(ros_sid, TOPIC_REPLAY_POSE, "cdr", &none)
             .map_err(m)?;
+        let stamped_sid = w
+            .add_schema(
+                ros2::POSE_STAMPED_SCHEMA_NAME,
+                "ros2msg",
+                ros2::POSE_STAMPED_SCHEMA.as_bytes(),
+            )
+            .map_err(m)?;
+        let ground_truth_pose = w
+            .add_channel(stamped_sid, TOPIC_GROUND_TRUTH_POSE, "cdr", &none)
+            .map_err(m)?;
         let ch = Channels {
             raw,
             hello,
@@ -553,6 +567,7 @@ impl RecordingWriter {
             pong,
             pose,
             ground_truth,
+            ground_truth_pose,
             rejected,
             link,
             replay_estimate,
@@ -710,7 +725,9 @@ impl RecordingWriter {
     pub fn write_ground_truth(&mut self, truth: &GroundTruth) -> Result<()> {
         let s = self.next_other_seq();
         let t = truth.t_us.saturating_mul(1000);
-        self.put_json(self.ch.ground_truth, s, t, t, truth)
+        self.put_json(self.ch.ground_truth, s, t, t, truth)?;
+        let cdr = ros2::pose_stamped(truth.t_us, truth.position_m, truth.q_wxyz);
+        self.put(self.ch.ground_truth_pose, s, t, t, &cdr)
     }
 
     /// Records an estimate recomputed on the host (JSON and ROS 2 pose).

@@ -46,6 +46,38 @@ float64 z
 float64 w
 ";
 
+/// Schema name of the ground-truth pose.
+pub const POSE_STAMPED_SCHEMA_NAME: &str = "geometry_msgs/msg/PoseStamped";
+
+/// The `ros2msg` schema text of `geometry_msgs/msg/PoseStamped`.
+pub const POSE_STAMPED_SCHEMA: &str = "\
+std_msgs/Header header
+geometry_msgs/Pose pose
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Pose
+geometry_msgs/Point position
+geometry_msgs/Quaternion orientation
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+";
+
 /// Little-endian CDR writer with alignment relative to the encapsulation header's end.
 #[derive(Debug, Default)]
 struct Cdr {
@@ -82,6 +114,29 @@ impl Cdr {
     }
 }
 
+impl Cdr {
+    fn header(&mut self, t_us: u64) {
+        self.i32((t_us / 1_000_000) as i32);
+        self.u32(((t_us % 1_000_000) * 1000) as u32);
+        self.string(WORLD_FRAME_ID);
+    }
+}
+
+/// CDR bytes of a `PoseStamped` (frame `map`) at device time `t_us` for a body → world pose
+/// with `q_wxyz` in our order (written as ROS's x, y, z, w).
+pub fn pose_stamped(t_us: u64, position_m: [f64; 3], q_wxyz: [f64; 4]) -> Vec<u8> {
+    let mut w = Cdr::new();
+    w.header(t_us);
+    for p in position_m {
+        w.f64(p);
+    }
+    let [qw, qx, qy, qz] = q_wxyz;
+    for q in [qx, qy, qz, qw] {
+        w.f64(q);
+    }
+    w.buf
+}
+
 /// The 6×6 row-major covariance of `(x, y, z, rot x, rot y, rot z)`: position from the
 /// estimate's 3×3, heading variance on rot z; roll and pitch variances are 0 because the
 /// estimator carries no covariance for them (they come from the complementary filter).
@@ -99,11 +154,7 @@ pub fn pose_covariance(e: &EstimateMsg) -> [f64; 36] {
 /// CDR bytes of a `PoseWithCovarianceStamped` for `e`, stamped with the device time `e.t_us`.
 pub fn pose_with_covariance_stamped(e: &EstimateMsg) -> Vec<u8> {
     let mut w = Cdr::new();
-    let sec = (e.t_us / 1_000_000) as i32;
-    let nanosec = ((e.t_us % 1_000_000) * 1000) as u32;
-    w.i32(sec);
-    w.u32(nanosec);
-    w.string(WORLD_FRAME_ID);
+    w.header(e.t_us);
     for p in e.position_m {
         w.f64(f64::from(p));
     }
@@ -152,5 +203,17 @@ mod tests {
         assert_eq!(f(7 + 6 + 2), 6.0); // cov[1][2] = position_cov[1*3+2]
         assert_eq!(f(7 + 35), 0.75); // yaw variance
         assert_eq!(f(7 + 21), 0.0); // roll variance
+    }
+
+    #[test]
+    fn pose_stamped_layout() {
+        let b = pose_stamped(1_500_000, [1.0, 2.0, 3.0], [0.5, 0.1, 0.2, 0.3]);
+        assert_eq!(b.len(), 20 + 7 * 8);
+        assert_eq!(&b[16..20], b"map\0");
+        let f = |i: usize| f64::from_le_bytes(b[20 + 8 * i..28 + 8 * i].try_into().unwrap());
+        assert_eq!(
+            [f(0), f(1), f(2), f(3), f(4), f(5), f(6)],
+            [1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.5]
+        );
     }
 }

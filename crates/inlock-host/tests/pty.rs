@@ -481,3 +481,27 @@ fn python_mcap_reads_what_inlock_record_wrote() {
         assert_eq!(f(&cov[21]), 0.0, "roll variance is not estimated");
     }
 }
+
+#[test]
+fn duration_ends_a_silent_recording_cleanly() {
+    let _guard = serial_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("quiet.mcap");
+    let (_master, _slave, name) = pair();
+    let t = Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_inlock"))
+        .args(["record", "--duration", "1", "--port"])
+        .arg(&name)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // 1 s plus start-up; the 100 ms read timeout bounds the overshoot.
+    assert!(t.elapsed() < Duration::from_secs(10));
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(rec.truncated_at, None);
+    assert!(rec.frames().is_empty());
+    assert_eq!(rec.link_events.len(), 1);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("duration reached"));
+}

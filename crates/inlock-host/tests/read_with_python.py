@@ -17,6 +17,7 @@ def main(path: str) -> None:
     raw = hashlib.sha256()
     raw_hex = []
     poses = []
+    gt_poses = []
     json_ok = 0
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -48,6 +49,25 @@ def main(path: str) -> None:
                 }
             )
         f.seek(0)
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+            topics=["/inlock/ground_truth/pose"]
+        ):
+            p = decoded.pose
+            gt_poses.append(
+                {
+                    "schema": schema.name,
+                    "frame_id": decoded.header.frame_id,
+                    "position": [p.position.x, p.position.y, p.position.z],
+                    "orientation_xyzw": [
+                        p.orientation.x,
+                        p.orientation.y,
+                        p.orientation.z,
+                        p.orientation.w,
+                    ],
+                }
+            )
+        f.seek(0)
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
@@ -65,6 +85,7 @@ def main(path: str) -> None:
                 "raw_sha256": raw.hexdigest(),
                 "raw_hex": raw_hex,
                 "poses": poses,
+                "gt_poses": gt_poses,
                 "json_messages": json_ok,
                 "attachments": attachments,
                 "metadata": metadata,

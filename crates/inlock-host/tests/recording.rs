@@ -80,6 +80,17 @@ fn roundtrip_keeps_every_byte_and_the_metadata() {
         .unwrap();
     assert_eq!(pose.messages, n_opt as u64);
     assert_eq!(pose.message_encoding, "cdr");
+    let gt_pose = rec
+        .channels
+        .iter()
+        .find(|c| c.topic == TOPIC_GROUND_TRUTH_POSE)
+        .unwrap();
+    assert_eq!(gt_pose.messages, rec.ground_truth().len() as u64);
+    assert!(
+        gt_pose
+            .schema
+            .starts_with("geometry_msgs/msg/PoseStamped (ros2msg)")
+    );
     assert!(
         pose.schema
             .starts_with("geometry_msgs/msg/PoseWithCovarianceStamped (ros2msg)")
@@ -281,5 +292,38 @@ fn damaged_files_name_the_offset() {
     assert!(
         msg.contains("d.mcap") && msg.contains(&format!("byte offset {}", raw_ends[0])),
         "{msg}"
+    );
+}
+
+/// The ground truth's ROS 2 channel, decoded by `mcap-ros2-support`.
+#[test]
+#[ignore = "needs INLOCK_PYTHON (cargo xtask test provides it)"]
+fn python_decodes_the_ground_truth_pose() {
+    let python = std::env::var("INLOCK_PYTHON").expect("INLOCK_PYTHON");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("gt.mcap");
+    write(&path, 300);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_with_python.py");
+    let out = std::process::Command::new(python)
+        .arg(script)
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let gt = v["gt_poses"].as_array().unwrap();
+    assert_eq!(gt.len(), 100);
+    assert_eq!(gt[0]["schema"], "geometry_msgs/msg/PoseStamped");
+    assert_eq!(gt[0]["frame_id"], "map");
+    // f64 written, f64 read: serde_json may differ by an ulp, so 1e-12 m.
+    let x = gt[5]["position"][0].as_f64().unwrap();
+    assert!((x - truth(17).position_m[0]).abs() < 1e-12, "{x}");
+    assert_eq!(
+        gt[0]["orientation_xyzw"],
+        serde_json::json!([0.0, 0.0, 0.0, 1.0])
     );
 }

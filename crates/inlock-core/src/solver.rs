@@ -243,6 +243,13 @@ mod tests {
             }
         }
         assert_eq!(n, 11 * 36 * 5);
+        std::println!(
+            "round trip over {n} poses, worst |error|: heading {:.2e} rad, height {:.2e} m, x {:.2e} m, y {:.2e} m",
+            worst[0],
+            worst[1],
+            worst[2],
+            worst[3]
+        );
         assert!(
             worst.iter().all(|&w| w < 1e-5),
             "worst |error| heading, height, x, y: {worst:?}"

@@ -962,6 +962,15 @@ impl Recording {
                                     error,
                                 }
                             })?;
+                            if let DeviceMsg::Hello(h) = &frame.msg
+                                && h.protocol_version != PROTOCOL_VERSION
+                            {
+                                return Err(RecordingError::ProtocolVersion {
+                                    path,
+                                    found: h.protocol_version,
+                                    supported: PROTOCOL_VERSION,
+                                });
+                            }
                             rec.frames.push(RecordedFrame {
                                 receive_time_ns: header.log_time,
                                 raw: data.into_owned(),

@@ -113,3 +113,40 @@ pub fn open(path: &std::path::Path, baud: u32, timeout: Duration) -> io::Result<
         .open_native()
         .map_err(io::Error::from)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serialport::UsbPortInfo;
+
+    fn usb(vid: u16, pid: u16) -> SerialPortInfo {
+        SerialPortInfo {
+            port_name: "/dev/ttyACM0".into(),
+            port_type: SerialPortType::UsbPort(UsbPortInfo {
+                vid,
+                pid,
+                serial_number: Some("123".into()),
+                manufacturer: Some("Teensyduino".into()),
+                product: Some("USB Serial".into()),
+            }),
+        }
+    }
+
+    #[test]
+    fn teensy_and_bridges_are_marked() {
+        assert_eq!(likelihood(&usb(0x16C0, 0x0483)), Likelihood::Teensy);
+        assert_eq!(likelihood(&usb(0x0403, 0x6001)), Likelihood::UsbSerial);
+        assert_eq!(likelihood(&usb(0x1234, 0x5678)), Likelihood::Unlikely);
+        let pci = SerialPortInfo {
+            port_name: "/dev/ttyS0".into(),
+            port_type: SerialPortType::PciPort,
+        };
+        assert_eq!(likelihood(&pci), Likelihood::Unlikely);
+        let d = describe(&usb(0x16C0, 0x0483));
+        assert!(
+            d.contains("16c0:0483") && d.contains("likely InLock device"),
+            "{d}"
+        );
+        assert!(!describe(&pci).contains("InLock"));
+    }
+}

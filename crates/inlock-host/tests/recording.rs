@@ -263,6 +263,33 @@ fn other_protocol_versions_are_refused_naming_both() {
 }
 
 #[test]
+fn a_device_speaking_another_protocol_is_refused() {
+    use inlock_wire::{Frame, Hello};
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("hello7.mcap");
+    let mut w = RecordingWriter::create(&p, &meta()).unwrap();
+    let hello = Frame {
+        seq: 0,
+        msg: DeviceMsg::Hello(Hello {
+            protocol_version: 7,
+            firmware_version: [9, 0, 0],
+            config_hash: 0,
+            led_count: 2,
+            optical_scheme: 0,
+        }),
+    };
+    let mut buf = [0u8; inlock_wire::MAX_FRAME_LEN];
+    w.write_raw(1, inlock_wire::encode(&hello, &mut buf).unwrap())
+        .unwrap();
+    w.finish().unwrap();
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("hello7.mcap") && e.contains("version 7") && e.contains("version 1"),
+        "{e}"
+    );
+}
+
+#[test]
 fn damaged_files_name_the_offset() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("d.mcap");

@@ -31,6 +31,8 @@ pub struct PaperEstimator {
     inv_dz2: [f32; PD_COUNT],
     /// Paper Jacobian without gating: the six rows collapse exactly into two scalar updates.
     fused: bool,
+    /// `gates.max_imu_dt_s` in whole microseconds (at most u32::MAX).
+    max_imu_dt_us: u64,
     cf: ComplementaryFilter,
     yaw_initialised: bool,
     ekf: Option<Ekf>,
@@ -58,6 +60,8 @@ impl PaperEstimator {
             inv_dz,
             inv_dz2: inv_dz.map(|v| v * v),
             fused: cfg.ekf.jacobian == Jacobian::Paper && !(cfg.ekf.gate_sigma > 0.0),
+            // Saturating float → int cast; NaN (invalid config) gives 0: every step a gap.
+            max_imu_dt_us: ((cfg.gates.max_imu_dt_s * 1e6) as u64).min(u32::MAX as u64),
             cf: ComplementaryFilter::new(cfg.cf),
             yaw_initialised: false,
             ekf: None,
@@ -130,15 +134,20 @@ impl PaperEstimator {
             }
             Some(t0) if s.t_us < t0 => h.insert(Health::TIME_BACKWARDS),
             Some(t0) => {
-                let dt = (s.t_us - t0) as f32 * US_TO_S;
-                if dt > self.cfg.gates.max_imu_dt_s {
+                // Gap test in integer microseconds (no soft-float compare); the step fits a u32.
+                let d_us = s.t_us - t0;
+                if d_us > self.max_imu_dt_us {
                     // Too long to integrate: restart the tilt from this sample, keep the yaw
                     // (the next optical frame corrects it).
                     h.insert(Health::TIME_GAP);
                     if self.cf.init_from_accel(s.accel_m_s2).is_err() {
                         h.insert(Health::IMU_REJECTED);
                     }
-                } else if self.cf.update_imu(s.gyro_rad_s, s.accel_m_s2, dt).is_err() {
+                } else if self
+                    .cf
+                    .update_imu(s.gyro_rad_s, s.accel_m_s2, d_us as u32 as f32 * US_TO_S)
+                    .is_err()
+                {
                     h.insert(Health::IMU_REJECTED);
                 }
                 self.last_imu_t_us = Some(s.t_us);

@@ -29,7 +29,7 @@ pub enum ScenarioError {
         message: String,
     },
     /// A key has the wrong type, is unknown, is missing, or is out of range.
-    #[error("{file}: key `{key}`: expected {expected}")]
+    #[error("{file}: key `{key}`: {expected}")]
     Invalid {
         /// The scenario file.
         file: String,
@@ -386,7 +386,7 @@ impl Scenario {
             serde_path_to_error::deserialize(value).map_err(|e| ScenarioError::Invalid {
                 file: file.to_string(),
                 key: path_string(e.path()),
-                expected: e.inner().to_string(),
+                expected: clean_message(&e.inner().to_string()),
             })?;
         scenario.base_dir = base_dir.to_path_buf();
         scenario.source_toml = toml::to_string(&table).unwrap_or_else(|_| text.to_string());
@@ -399,7 +399,7 @@ impl Scenario {
         let bad = |key: &str, expected: &str| ScenarioError::Invalid {
             file: file.to_string(),
             key: key.to_string(),
-            expected: expected.to_string(),
+            expected: format!("expected {expected}"),
         };
         let pos = |key: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
@@ -636,7 +636,7 @@ fn parse_with_base(
     let bad = |expected: &str| ScenarioError::Invalid {
         file: file.to_string(),
         key: "base".into(),
-        expected: expected.into(),
+        expected: format!("expected {expected}"),
     };
     let toml::Value::String(base) = base else {
         return Err(bad("a path (string) to the base scenario"));
@@ -668,6 +668,16 @@ fn merge(into: &mut toml::Table, over: toml::Table) {
             }
         }
     }
+}
+
+/// The deserialiser's message without its own trailing "in `key`" line.
+fn clean_message(m: &str) -> String {
+    m.lines()
+        .filter(|l| !l.trim_start().starts_with("in `"))
+        .collect::<Vec<_>>()
+        .join(" ")
+        .trim()
+        .to_string()
 }
 
 fn one() -> f64 {

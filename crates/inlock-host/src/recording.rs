@@ -834,7 +834,7 @@ impl Recording {
     /// Reads a recording held in memory; `path` names it in errors.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Recording> {
         let path = path.to_path_buf();
-        let (records, end) = scan::scan(bytes).map_err(|source| RecordingError::Scan {
+        let mut scanner = scan::Scanner::new(bytes).map_err(|source| RecordingError::Scan {
             path: path.clone(),
             source,
         })?;
@@ -850,10 +850,7 @@ impl Recording {
             channels: Vec::new(),
             link_stats: BTreeMap::new(),
             metadata: BTreeMap::new(),
-            truncated_at: match end {
-                ScanEnd::Complete => None,
-                ScanEnd::Truncated { offset } => Some(offset),
-            },
+            truncated_at: None,
         };
         let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
         // channel id → index into rec.channels
@@ -865,7 +862,11 @@ impl Recording {
             offset,
             detail,
         };
-        for located in records {
+        for located in scanner.by_ref() {
+            let located = located.map_err(|source| RecordingError::Scan {
+                path: path.clone(),
+                source,
+            })?;
             let offset = located.offset;
             match located.record {
                 Record::Header(h) if !h.profile.is_empty() && h.profile != PROFILE => {
@@ -1003,6 +1004,11 @@ impl Recording {
                 _ => {}
             }
         }
+        rec.truncated_at = match scanner.end() {
+            Some(ScanEnd::Complete) => None,
+            Some(ScanEnd::Truncated { offset }) => Some(offset),
+            None => Some(bytes.len() as u64),
+        };
         let has_raw = rec.channels.iter().any(|c| c.topic == TOPIC_RAW);
         if !saw_inlock_meta || !has_raw {
             // A file cut before its first records is an empty recording, not a foreign file.

@@ -55,28 +55,79 @@ pub struct Located<'a> {
 
 /// Reads every complete record of `buf` in file order; chunk contents are expanded in place.
 pub fn scan(buf: &[u8]) -> Result<(Vec<Located<'_>>, ScanEnd), ScanError> {
-    let magic = mcap::MAGIC;
-    if buf.len() < magic.len() || &buf[..magic.len()] != magic {
-        let found: Vec<String> = buf.iter().take(8).map(|b| format!("{b:02x}")).collect();
-        if !buf.is_empty() && buf.len() < magic.len() && magic.starts_with(buf) {
-            // A file cut inside its own magic: an empty, truncated recording.
-            return Ok((Vec::new(), ScanEnd::Truncated { offset: 0 }));
-        }
-        let found = if found.is_empty() {
-            "nothing (empty file)".to_string()
-        } else {
-            found.join(" ")
-        };
-        return Err(ScanError::NotMcap { found });
-    }
-    let mut pos = magic.len();
+    let mut sc = Scanner::new(buf)?;
     let mut out = Vec::new();
-    loop {
+    for r in sc.by_ref() {
+        out.push(r?);
+    }
+    Ok((
+        out,
+        sc.end().unwrap_or(ScanEnd::Truncated {
+            offset: buf.len() as u64,
+        }),
+    ))
+}
+
+/// Streaming form of [`scan`]: yields records one at a time (memory stays flat however long
+/// the file), then [`Scanner::end`] says how the file ended.
+#[derive(Debug)]
+pub struct Scanner<'a> {
+    buf: &'a [u8],
+    pos: usize,
+    pending: std::collections::VecDeque<Located<'a>>,
+    end: Option<ScanEnd>,
+    failed: bool,
+}
+
+impl<'a> Scanner<'a> {
+    /// Checks the magic and positions the scanner after it.
+    pub fn new(buf: &'a [u8]) -> Result<Self, ScanError> {
+        let magic = mcap::MAGIC;
+        let mut sc = Scanner {
+            buf,
+            pos: magic.len(),
+            pending: Default::default(),
+            end: None,
+            failed: false,
+        };
+        if buf.len() < magic.len() || &buf[..magic.len()] != magic {
+            if !buf.is_empty() && buf.len() < magic.len() && magic.starts_with(buf) {
+                // A file cut inside its own magic: an empty, truncated recording.
+                sc.end = Some(ScanEnd::Truncated { offset: 0 });
+                return Ok(sc);
+            }
+            let found: Vec<String> = buf.iter().take(8).map(|b| format!("{b:02x}")).collect();
+            let found = if found.is_empty() {
+                "nothing (empty file)".to_string()
+            } else {
+                found.join(" ")
+            };
+            return Err(ScanError::NotMcap { found });
+        }
+        Ok(sc)
+    }
+
+    /// How the file ended, once the iterator is exhausted (None before, or after an error).
+    pub fn end(&self) -> Option<ScanEnd> {
+        if self.pending.is_empty() {
+            self.end.clone()
+        } else {
+            None
+        }
+    }
+
+    /// One record: `Ok(None)` at the end, `Ok(Some(None))` after an empty chunk.
+    fn step(&mut self) -> Result<Option<Option<Located<'a>>>, ScanError> {
+        let buf = self.buf;
+        let magic = mcap::MAGIC;
+        let pos = self.pos;
         if pos == buf.len() {
-            return Ok((out, ScanEnd::Truncated { offset: pos as u64 }));
+            self.end = Some(ScanEnd::Truncated { offset: pos as u64 });
+            return Ok(None);
         }
         let Some(head) = buf.get(pos..pos + 9) else {
-            return Ok((out, ScanEnd::Truncated { offset: pos as u64 }));
+            self.end = Some(ScanEnd::Truncated { offset: pos as u64 });
+            return Ok(None);
         };
         let opcode = head[0];
         let len = u64::from_le_bytes([
@@ -85,7 +136,8 @@ pub fn scan(buf: &[u8]) -> Result<(Vec<Located<'_>>, ScanEnd), ScanError> {
         let start = pos + 9;
         let end = usize::try_from(len).ok().and_then(|l| start.checked_add(l));
         let Some(body) = end.and_then(|e| buf.get(start..e)) else {
-            return Ok((out, ScanEnd::Truncated { offset: pos as u64 }));
+            self.end = Some(ScanEnd::Truncated { offset: pos as u64 });
+            return Ok(None);
         };
         let offset = pos as u64;
         let malformed = |detail: String| ScanError::Malformed {
@@ -94,10 +146,10 @@ pub fn scan(buf: &[u8]) -> Result<(Vec<Located<'_>>, ScanEnd), ScanError> {
             detail,
         };
         let record = mcap::parse_record(opcode, body).map_err(|e| malformed(e.to_string()))?;
-        pos = start + body.len();
+        self.pos = start + body.len();
         match record {
             Record::Chunk { header, data } => {
-                let data: &[u8] = match data {
+                let data: &'a [u8] = match data {
                     Cow::Borrowed(d) => d,
                     Cow::Owned(_) => return Err(malformed("unexpected owned chunk".into())),
                 };
@@ -105,18 +157,47 @@ pub fn scan(buf: &[u8]) -> Result<(Vec<Located<'_>>, ScanEnd), ScanError> {
                     .map_err(|e| malformed(format!("chunk: {e}")))?;
                 for inner in reader {
                     let record = inner.map_err(|e| malformed(format!("inside chunk: {e}")))?;
-                    out.push(Located { offset, record });
+                    self.pending.push_back(Located { offset, record });
                 }
+                Ok(Some(self.pending.pop_front()))
             }
             Record::Footer(_) => {
-                out.push(Located { offset, record });
-                return if buf.get(pos..pos + magic.len()) == Some(magic) {
-                    Ok((out, ScanEnd::Complete))
-                } else {
-                    Ok((out, ScanEnd::Truncated { offset: pos as u64 }))
-                };
+                self.end = Some(
+                    if buf.get(self.pos..self.pos + magic.len()) == Some(magic) {
+                        ScanEnd::Complete
+                    } else {
+                        ScanEnd::Truncated {
+                            offset: self.pos as u64,
+                        }
+                    },
+                );
+                Ok(Some(Some(Located { offset, record })))
             }
-            record => out.push(Located { offset, record }),
+            record => Ok(Some(Some(Located { offset, record }))),
+        }
+    }
+}
+
+impl<'a> Iterator for Scanner<'a> {
+    type Item = Result<Located<'a>, ScanError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Some(r) = self.pending.pop_front() {
+            return Some(Ok(r));
+        }
+        loop {
+            if self.failed || self.end.is_some() {
+                return None;
+            }
+            match self.step() {
+                Ok(None) => return None,
+                Ok(Some(None)) => continue,
+                Ok(Some(Some(r))) => return Some(Ok(r)),
+                Err(e) => {
+                    self.failed = true;
+                    return Some(Err(e));
+                }
+            }
         }
     }
 }

@@ -354,3 +354,45 @@ fn python_decodes_the_ground_truth_pose() {
         serde_json::json!([0.0, 0.0, 0.0, 1.0])
     );
 }
+
+/// A recording re-written by another tool with chunks (e.g. `mcap recover`/`mcap compress`
+/// without compression) still reads: the scanner expands chunks in place.
+#[test]
+fn chunked_files_from_other_tools_read_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("chunked.mcap");
+    let raws = common::encode_all(&common::device_stream(200));
+    {
+        let f = std::io::BufWriter::new(std::fs::File::create(&p).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .compression(None)
+            .chunk_size(Some(1024))
+            .create(f)
+            .unwrap();
+        let mut md = std::collections::BTreeMap::new();
+        md.insert("protocol_version".to_string(), "1".to_string());
+        w.write_metadata(&mcap::records::Metadata {
+            name: "inlock".into(),
+            metadata: md,
+        })
+        .unwrap();
+        let ch = w
+            .add_channel(0, TOPIC_RAW, RAW_ENCODING, &Default::default())
+            .unwrap();
+        for (i, r) in raws.iter().enumerate() {
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: i as u64,
+                publish_time: i as u64,
+            };
+            w.write_to_known_channel(&h, r).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let rec = Recording::open(&p).unwrap();
+    assert_eq!(rec.truncated_at, None);
+    let got: Vec<&Vec<u8>> = rec.frames().iter().map(|f| &f.raw).collect();
+    assert_eq!(got, raws.iter().collect::<Vec<_>>());
+}

@@ -45,6 +45,9 @@ pub struct FullConfig {
     /// Multiplier on the calibrated measurement standard deviation (accounts for correlated
     /// errors between channels that the sequential update treats as independent), dimensionless.
     pub noise_scale: f32,
+    /// Use the tilt filter's roll and pitch in the measurement model (`false`: assume the
+    /// receiver level, for floors flatter than the accelerometer's bias).
+    pub use_imu_tilt: bool,
     /// Tilt filter proportional gain, rad/s per unit error.
     pub tilt_kp: f32,
     /// Tilt filter integral (gyro bias) gain, rad/s² per unit error.
@@ -81,11 +84,12 @@ impl Default for FullConfig {
             gain_drift_tau_s: 5.0,
             offset_uncertainty_v: 0.002,
             position_noise_m: 0.002,
-            height_noise_m: 0.01,
+            height_noise_m: 0.002,
             yaw_noise_rad: 0.003,
             yaw_bias_gain_per_s: 3.0,
             model_noise_ln: 0.003,
             noise_scale: 1.0,
+            use_imu_tilt: true,
             tilt_kp: 1.0,
             tilt_ki: 0.02,
             accel_gate_m_s2: 1.0,

@@ -382,7 +382,9 @@ impl FullEstimator {
                     x[IZ] - x0[IZ],
                     wrap(x[IPSI] - x0[IPSI]),
                 ];
+                // The common log gain enters with unit weight: its current value, not a change.
                 let nu = cj.residual(m.v[j][i])
+                    - x[IC]
                     - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
                 match self.ekf.update_ln(nu, &h, var, self.cfg.gate_nis) {
                     Update::Used => used += 1,
@@ -429,7 +431,11 @@ impl FullEstimator {
             health.insert(Health::TIME_GAP);
             self.initialised = false;
         }
-        self.frame_tilt_q = self.tilt.tilt_quaternion();
+        self.frame_tilt_q = if self.cfg.use_imu_tilt {
+            self.tilt.tilt_quaternion()
+        } else {
+            [1.0, 0.0, 0.0, 0.0]
+        };
         self.frame_tilt_r = rotation(self.frame_tilt_q);
         let m = self.measurements(f, &mut health);
         let valid = m.var.iter().flatten().filter(|v| **v > 0.0).count();

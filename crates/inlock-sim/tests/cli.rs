@@ -1,0 +1,107 @@
+//! The command line end to end: run a calibration sweep, calibrate from its recording, run an
+//! evaluation with that calibration, and score it with `eval --json` (the keys of issue 4).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn sim(args: &[&str], dir: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run inlock-sim");
+    assert!(
+        out.status.success(),
+        "inlock-sim {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn run_calibrate_eval_round_trip() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
+    sim(
+        &[
+            "run",
+            "--scenario",
+            &scen("calibration.toml"),
+            "--seed",
+            "3",
+            "--duration",
+            "90",
+            "--out",
+            "cal.mcap",
+        ],
+        d,
+    );
+    let text = sim(&["calibrate", "cal.mcap", "--out", "cal/fit.toml"], d);
+    assert!(text.contains("PD A") && text.contains("PD C"), "{text}");
+    let fit = std::fs::read_to_string(d.join("cal/fit.toml")).expect("calibration written");
+    assert!(
+        fit.contains("inlock-sim calibrate cal.mcap"),
+        "provenance: {fit}"
+    );
+    let cal =
+        inlock_core::calibration::Calibration::from_toml_str(&fit, "fit.toml").expect("loads back");
+    assert!(
+        cal.geometry
+            .is_some_and(|g| (g.height_m - 2.0).abs() < 0.01)
+    );
+    // The ratio curve's slope dr/dl is about 0.3 for the default beacon (MODEL.md §4 geometry).
+    for k in cal.k {
+        assert!((0.2..0.4).contains(&k[1]), "k1 = {}", k[1]);
+    }
+
+    sim(
+        &[
+            "run",
+            "--scenario",
+            &scen("default.toml"),
+            "--seed",
+            "4",
+            "--duration",
+            "20",
+            "--calibration",
+            "cal/fit.toml",
+            "--out",
+            "eval.mcap",
+        ],
+        d,
+    );
+    let json = sim(&["eval", "eval.mcap", "--mode", "paper", "--json"], d);
+    let v: serde_json::Value = serde_json::from_str(json.trim()).expect("one JSON object");
+    for axis in ["x", "y"] {
+        for k in ["mean_m", "std_m", "rmse_m", "p95_m", "max_m"] {
+            assert!(v[axis][k].is_f64(), "{axis}.{k} missing in {v}");
+        }
+    }
+    for k in ["mean_rad", "std_rad", "rmse_rad", "p95_rad", "max_rad"] {
+        assert!(v["heading"][k].is_f64(), "heading.{k} missing in {v}");
+    }
+    let frames = v["frames"].as_u64().expect("frames");
+    assert!(frames > 500, "{frames} frames scored in 20 s at 33 Hz");
+    // A short run with a 90 s calibration is noisier than the paper's table; bounds: the
+    // paper's claimed class for position (under 10 cm) and twice its 0.1 rad heading claim.
+    assert!(v["x"]["rmse_m"].as_f64().unwrap_or(1.0) < 0.10, "{v}");
+    assert!(
+        v["heading"]["rmse_rad"].as_f64().unwrap_or(1.0) < 0.2,
+        "{v}"
+    );
+    // Re-running the estimator reproduces the simulated device's own estimates.
+    let dev: serde_json::Value =
+        serde_json::from_str(sim(&["eval", "eval.mcap", "--device", "--json"], d).trim())
+            .expect("json");
+    assert_eq!(dev["frames"], v["frames"]);
+    let (a, b) = (
+        dev["x"]["std_m"].as_f64().unwrap_or(0.0),
+        v["x"]["std_m"].as_f64().unwrap_or(1.0),
+    );
+    assert!((a - b).abs() < 1e-9, "device {a} vs re-run {b}");
+}

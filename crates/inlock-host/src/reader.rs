@@ -5,7 +5,7 @@ use std::io::{self, Read};
 
 use inlock_wire::{
     Chunk, DEVICE_MAX_FRAME_LEN, DecodeError, DeviceMsg, ErrorCause, Frame, FrameAccumulator,
-    decode,
+    decode_in_place,
 };
 use serde::{Deserialize, Serialize};
 
@@ -152,6 +152,7 @@ pub struct FrameReader<R> {
     start: usize,
     end: usize,
     last: Vec<u8>,
+    work: Vec<u8>,
     stats: LinkStats,
 }
 
@@ -165,6 +166,7 @@ impl<R: Read> FrameReader<R> {
             start: 0,
             end: 0,
             last: Vec::with_capacity(DEVICE_MAX_FRAME_LEN),
+            work: Vec::with_capacity(DEVICE_MAX_FRAME_LEN),
             stats: LinkStats::default(),
         }
     }
@@ -265,7 +267,10 @@ impl<R: Read> FrameReader<R> {
                 Some(Chunk::Frame(raw)) => {
                     self.last.clear();
                     self.last.extend_from_slice(raw);
-                    return Ok(match decode::<DeviceMsg>(raw) {
+                    // Decode in place in a reused copy: no scratch to zero per frame.
+                    self.work.clear();
+                    self.work.extend_from_slice(raw);
+                    return Ok(match decode_in_place::<DeviceMsg>(&mut self.work) {
                         Ok(frame) => {
                             self.stats.count_seq(frame.seq);
                             Outcome::Frame(frame)

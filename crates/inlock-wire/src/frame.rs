@@ -234,6 +234,9 @@ pub fn encode<'a, M: Serialize>(
     Ok(&out[..=n])
 }
 
+/// Scratch for frames up to this many encoded bytes (every device frame).
+const SMALL_SCRATCH: usize = crate::size::DEVICE_MAX_FRAME_LEN;
+
 /// Decodes one frame received as `raw` (COBS bytes, with or without the trailing delimiter).
 pub fn decode<M: WireMessage>(raw: &[u8]) -> Result<Frame<M>, DecodeError> {
     let body = raw.strip_suffix(&[FRAME_DELIMITER]).unwrap_or(raw);
@@ -246,9 +249,17 @@ pub fn decode<M: WireMessage>(raw: &[u8]) -> Result<Frame<M>, DecodeError> {
             max: M::MAX_FRAME_LEN,
         });
     }
-    let mut scratch = [0u8; MAX_FRAME_LEN];
-    let n = cobs::decode(body, &mut scratch).map_err(DecodeError::Cobs)?;
-    verify_and_parse(&scratch[..n])
+    // Decoded bytes are fewer than encoded ones. Device frames fit the small scratch, which
+    // keeps the per-frame zeroing short; host frames (up to 533 bytes) take the large one.
+    if body.len() <= SMALL_SCRATCH {
+        let mut scratch = [0u8; SMALL_SCRATCH];
+        let n = cobs::decode(body, &mut scratch).map_err(DecodeError::Cobs)?;
+        verify_and_parse(&scratch[..n])
+    } else {
+        let mut scratch = [0u8; MAX_FRAME_LEN];
+        let n = cobs::decode(body, &mut scratch).map_err(DecodeError::Cobs)?;
+        verify_and_parse(&scratch[..n])
+    }
 }
 
 /// Like [`decode`] but decodes the COBS in place in `raw` (no scratch copy); `raw` is left

@@ -31,20 +31,23 @@ fn main() {
     std::hint::black_box(job(99));
     let simulated_s = sc.duration_s * seeds.len() as f64;
 
-    let t = Instant::now();
-    let n1: usize = seeds.iter().map(|&s| job(s)).sum();
-    let single = t.elapsed().as_secs_f64();
-
+    // The machine is shared: interleave the two variants and keep the best of 3 of each.
     let threads = rayon::current_num_threads();
-    let t = Instant::now();
-    let n2: usize = seeds.par_iter().map(|&s| job(s)).sum();
-    let multi = t.elapsed().as_secs_f64();
-    assert_eq!(n1, n2, "parallel runs must score the same frames");
+    let (mut single, mut multi) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        let t = Instant::now();
+        let n1: usize = seeds.iter().map(|&s| job(s)).sum();
+        single = single.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let n2: usize = seeds.par_iter().map(|&s| job(s)).sum();
+        multi = multi.min(t.elapsed().as_secs_f64());
+        assert_eq!(n1, n2, "parallel runs must score the same frames");
+    }
 
     let r1 = simulated_s / single;
     let r2 = simulated_s / multi;
     println!(
-        "simulator throughput (sim + paper-mode estimator, {} runs × {} s)",
+        "simulator throughput (sim + paper-mode estimator, {} runs × {} s, best of 3)",
         seeds.len(),
         sc.duration_s
     );

@@ -147,6 +147,9 @@ fn steps() -> Vec<Step> {
             "inlock-core",
             "-p",
             "inlock-wire",
+            "--no-default-features",
+            "--features",
+            "inlock-wire/core",
             "--target",
             MCU_TARGET,
         ]))

@@ -53,11 +53,16 @@ impl<const N: usize> ByteSink for crate::ring::Producer<N> {
     }
 }
 
-/// `inlock_core::Estimator` as the application's [`Filter`], keeping the calibration so that a
-/// `SetConfig` from the host can rebuild the estimator with the new configuration.
+/// The paper-mode estimator (`inlock_core::paper::PaperEstimator`) as the application's
+/// [`Filter`], keeping the calibration so that a `SetConfig` from the host can rebuild the
+/// estimator with the new configuration.
+///
+/// The firmware runs paper mode only: it uses `PaperEstimator` directly rather than the
+/// mode-dispatching `inlock_core::Estimator`, so the linker leaves full mode (~23 KB) out of
+/// the 64 KiB image. A `SetConfig` asking for another mode is refused.
 #[derive(Debug, Clone)]
 pub struct CoreFilter {
-    est: inlock_core::Estimator,
+    est: inlock_core::paper::PaperEstimator,
     cal: inlock_core::Calibration,
 }
 
@@ -65,7 +70,7 @@ impl CoreFilter {
     /// An estimator for `cfg` and `cal`.
     pub fn new(cfg: &inlock_core::Config, cal: inlock_core::Calibration) -> Self {
         CoreFilter {
-            est: inlock_core::Estimator::new(cfg, &cal),
+            est: inlock_core::paper::PaperEstimator::new(cfg, &cal),
             cal,
         }
     }
@@ -80,8 +85,8 @@ impl Filter for CoreFilter {
     }
     fn set_config(&mut self, bytes: &[u8]) -> bool {
         match postcard::from_bytes::<inlock_core::Config>(bytes) {
-            Ok(cfg) if cfg.validate().is_ok() => {
-                self.est = inlock_core::Estimator::new(&cfg, &self.cal);
+            Ok(cfg) if cfg.mode == inlock_core::Mode::Paper && cfg.validate().is_ok() => {
+                self.est = inlock_core::paper::PaperEstimator::new(&cfg, &self.cal);
                 true
             }
             _ => false,

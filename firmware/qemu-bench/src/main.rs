@@ -1,7 +1,8 @@
 //! The estimator harness for QEMU's `mps2-an386` (Cortex-M4, no FPU used: `thumbv7em-none-eabi`,
 //! the Teensy's target and release profile). It reads `mcu-bench-input.bin` by semihosting
-//! (written by `tools/inlock-mcu-bench`), runs every input through `inlock_core::Estimator`,
-//! and writes `mcu-bench-output.txt`:
+//! (written by `tools/inlock-mcu-bench`), runs every input through
+//! `inlock_core::paper::PaperEstimator` (what the Teensy firmware links), and writes
+//! `mcu-bench-output.txt`:
 //!
 //! ```text
 //! CAL <ticks for LOOP_INSNS instructions> <ticks of an empty measurement>
@@ -24,9 +25,7 @@ use mk20d7_pac as _;
 use core::fmt::Write;
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
-use inlock_core::{
-    Calibration, Config, Estimate, Estimator, ImuSample, MAX_LEDS, OpticalFrame, PD_COUNT,
-};
+use inlock_core::{Calibration, Config, Estimate, ImuSample, MAX_LEDS, OpticalFrame, PD_COUNT};
 
 const INPUT: &core::ffi::CStr = c"mcu-bench-input.bin";
 const OUTPUT: &core::ffi::CStr = c"mcu-bench-output.txt";
@@ -255,7 +254,7 @@ fn main() -> ! {
         fail(Some(out), "count missing")
     };
 
-    let mut est = Estimator::new(&cfg, &cal);
+    let mut est = inlock_core::paper::PaperEstimator::new(&cfg, &cal);
     let (mut imu_ticks, mut n_imu, mut n_est) = (0u32, 0u32, 0u32);
     for _ in 0..count {
         match input.u8() {

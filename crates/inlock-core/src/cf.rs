@@ -342,7 +342,6 @@ impl ComplementaryFilter {
         }
         // Predicted gravity direction g = R(p̂) a / |a| (eq. 39), by v + 2w(u×v) + 2u×(u×v):
         // for p = √ν p̂ that formula gives a + ν (R(p̂) a - a), hence the 1/ν below.
-        let inv_n = 1.0 / n;
         let (u0, u1, u2) = (p[1], p[2], p[3]);
         let t = [
             u1 * a[2] - u2 * a[1],
@@ -354,18 +353,21 @@ impl ComplementaryFilter {
             p[0] * t[1] + (u2 * t[0] - u0 * t[2]),
             p[0] * t[2] + (u0 * t[1] - u1 * t[0]),
         ];
-        let k2 = 2.0 * inv_n / nu;
+        // One division for both scale factors: 1/|a| = ν/(|a| ν), 2/(|a| ν).
+        let inv = 1.0 / (n * nu);
+        let (ka, kv) = (nu * inv, 2.0 * inv);
         let g = [
-            a[0] * inv_n + v[0] * k2,
-            a[1] * inv_n + v[1] * k2,
-            a[2] * inv_n + v[2] * k2,
+            a[0] * ka + v[0] * kv,
+            a[1] * ka + v[1] * kv,
+            a[2] * ka + v[2] * kv,
         ];
         // Δq_acc (eq. 40, conjugated for body → world) = [w, g_y/(2w), -g_x/(2w), 0].
         let dw = libm::sqrtf((0.5 * (g[2] + 1.0)).max(1e-12));
         let d = if dw > self.cfg.slerp_threshold {
-            // LERP with identity (eq. 41), left unnormalised: the product below is normalised.
-            let k = 0.5 * gain / dw;
-            [(1.0 - gain) + gain * dw, g[1] * k, -g[0] * k]
+            // LERP with identity (eq. 41), left unnormalised: the product below is normalised,
+            // so the blend is scaled by w (> threshold > 0) to drop the division by it.
+            let k = 0.5 * gain;
+            [((1.0 - gain) + gain * dw) * dw, g[1] * k, -g[0] * k]
         } else {
             let k = 0.5 / dw;
             let (b, _) = blend_identity(
@@ -457,6 +459,32 @@ impl ComplementaryFilter {
         z_m: f32,
         gain: f32,
     ) -> Result<(f32, f32), CfError> {
+        let (c, s, n) = self.optical_heading(r, geom, z_m, gain)?;
+        let inv = 1.0 / n;
+        Ok((c * inv, s * inv))
+    }
+
+    /// As [`Self::correct_optical`] without forming the normalised residual (the MCU hot path:
+    /// paper mode does not use it, which saves a division).
+    pub fn apply_optical_heading(
+        &mut self,
+        r: &[f32; PD_COUNT],
+        geom: &OpticalGeometry,
+        z_m: f32,
+        gain: f32,
+    ) -> Result<(), CfError> {
+        self.optical_heading(r, geom, z_m, gain).map(|_| ())
+    }
+
+    /// The correction; returns the unnormalised residual `(C, S)` and its norm.
+    fn optical_heading(
+        &mut self,
+        r: &[f32; PD_COUNT],
+        geom: &OpticalGeometry,
+        z_m: f32,
+        gain: f32,
+    ) -> Result<(f32, f32, f32), CfError> {
+        use crate::quat::lin2;
         let q = self.q;
         let [w, x, y, z] = q;
         // The rotation matrix entries needed (columns 0 and 1; column 2 only for z_j != 0).
@@ -469,26 +497,22 @@ impl ComplementaryFilter {
         let r01 = 2.0 * (xy - wz);
         let r11 = 1.0 - 2.0 * (xx + zz);
         let r21 = 2.0 * (yz + wx);
-        let rot = |v: [f32; 3]| -> [f32; 3] {
-            let mut o = [
-                r00 * v[0] + r01 * v[1],
-                r10 * v[0] + r11 * v[1],
-                r20 * v[0] + r21 * v[1],
-            ];
+        // Only the x and y rows of the rotated baselines are used. `lin2` skips the products
+        // with the geometry's zero coordinates (the paper board has five).
+        let rot = |v: [f32; 3]| -> [f32; 2] {
+            let mut o = [lin2(r00, v[0], r01, v[1]), lin2(r10, v[0], r11, v[1])];
             if !geom.level_body {
                 let r02 = 2.0 * (xz + wy);
                 let r12 = 2.0 * (yz - wx);
-                let r22 = 1.0 - 2.0 * (xx + yy);
                 o[0] += r02 * v[2];
                 o[1] += r12 * v[2];
-                o[2] += r22 * v[2];
             }
             o
         };
         let db = rot(geom.diff_b);
         let dc = rot(geom.diff_c);
         let zrow = |v: [f32; 3]| -> f32 {
-            let mut o = r20 * v[0] + r21 * v[1];
+            let mut o = lin2(r20, v[0], r21, v[1]);
             if !geom.level_body {
                 o += (1.0 - 2.0 * (xx + yy)) * v[2];
             }
@@ -512,25 +536,40 @@ impl ComplementaryFilter {
         if !(n2 > 1e-30 && n2.is_finite()) {
             return Err(CfError::DegenerateGeometry);
         }
-        let inv = 1.0 / libm::sqrtf(n2);
-        let (c, s) = (c * inv, s * inv);
-        // Half angle without cancellation (see quat::from_yaw_cs).
-        let (hw, hz) = if c >= 0.0 {
-            let hw = libm::sqrtf(0.5 * (1.0 + c));
-            (hw, 0.5 * s / hw)
-        } else {
-            let hz = libm::sqrtf(0.5 * (1.0 - c));
-            let hz = if s < 0.0 { -hz } else { hz };
-            (0.5 * s / hz, hz)
-        };
+        let n = libm::sqrtf(n2);
         if !(gain > 0.0) {
-            return Ok((c, s));
+            return Ok((c, s, n));
         }
-        let (d0, d3) = if hw > self.cfg.slerp_threshold {
-            ((1.0 - gain) + gain * hw, gain * hz)
-        } else {
-            let (b, _) = blend_identity([hw, 0.0, 0.0, hz], gain, self.cfg.slerp_threshold);
-            (b[0], b[3])
+        let thr = self.cfg.slerp_threshold;
+        // Fast path (residual within ±90°, LERP): with u = n + c > 0 the unit half-angle
+        // quaternion is [u, 0, 0, s] / √(2 n u) (|(u, s)|² = 2 n u). The LERP blend is scaled by
+        // √(2 n u) > 0, which the final normalisation removes: no division.
+        let (d0, d3) = 'blend: {
+            if c >= 0.0 {
+                let u = n + c;
+                let sq = libm::sqrtf((n + n) * u);
+                // cos(δ/2) = u/√(2nu) > threshold.
+                if u > thr * sq {
+                    break 'blend ((1.0 - gain) * sq + gain * u, gain * s);
+                }
+            }
+            let inv = 1.0 / n;
+            let (c, s) = (c * inv, s * inv);
+            // Half angle without cancellation (see quat::from_yaw_cs).
+            let (hw, hz) = if c >= 0.0 {
+                let hw = libm::sqrtf(0.5 * (1.0 + c));
+                (hw, 0.5 * s / hw)
+            } else {
+                let hz = libm::sqrtf(0.5 * (1.0 - c));
+                let hz = if s < 0.0 { -hz } else { hz };
+                (0.5 * s / hz, hz)
+            };
+            if hw > thr {
+                ((1.0 - gain) + gain * hw, gain * hz)
+            } else {
+                let (b, _) = blend_identity([hw, 0.0, 0.0, hz], gain, thr);
+                (b[0], b[3])
+            }
         };
         // q ← Δq_L ⊗ q with Δq_L = [d0, 0, 0, d3] (eq. 48); one normalisation for both.
         let out = [
@@ -542,7 +581,7 @@ impl ComplementaryFilter {
         if let Some(o) = quat::normalize(out) {
             self.q = o;
         }
-        Ok((c, s))
+        Ok((c, s, n))
     }
 }
 

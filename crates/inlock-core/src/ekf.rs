@@ -73,8 +73,9 @@ impl Observation {
         };
         for j in 0..PD_COUNT {
             let [xj, yj, _] = pd_body_m[j];
-            o.ox[j] = c * xj - s * yj;
-            o.oy[j] = s * xj + c * yj;
+            // c x_j - s y_j and s x_j + c y_j, skipping zero coordinates.
+            o.ox[j] = crate::quat::lin2(c, xj, -s, yj);
+            o.oy[j] = crate::quat::lin2(s, xj, c, yj);
         }
         o
     }
@@ -158,20 +159,7 @@ impl Ekf {
         }
         let kappa = 1.0 / S;
         let gamma = kappa * (kappa * S - 2.0);
-        let gu = [gamma * u[0], gamma * u[1], gamma * u[2], gamma * u[3]];
-        let mut Pn = self.P;
-        for i in 0..4 {
-            for j in i..4 {
-                let v = self.P[i][j] + gu[i] * u[j];
-                Pn[i][j] = v;
-                Pn[j][i] = v;
-            }
-        }
-        self.P = Pn;
-        let k_nu = kappa * nu;
-        for i in 0..4 {
-            self.x[i] += u[i] * k_nu;
-        }
+        self.rank_one(u, gamma, kappa * nu);
         ScalarUpdate::Applied
     }
 
@@ -334,11 +322,8 @@ impl Ekf {
                 n += 1;
             }
         }
-        if n > 0 && den > 0.0 {
-            let inv = 1.0 / den;
-            if self.update_axis(0, num * inv, cfg.ratio_var * inv) == ScalarUpdate::Applied {
-                applied += n;
-            }
+        if n > 0 && den > 0.0 && self.update_axis_scaled(0, num, den, 0.0, cfg.ratio_var) {
+            applied += n;
         }
         // Range rows (paper Jacobian): H_j = 2 dy_j/dz_j² e_y, ν_j = g_j - h_j(X0) - H_j (y - y0).
         let (mut num, mut den, mut n) = (0.0f32, 0.0f32, 0u32);
@@ -353,14 +338,52 @@ impl Ekf {
                 n += 1;
             }
         }
-        if n > 0 && den > 1e-12 {
-            let inv = 1.0 / den;
-            let nu = num * inv - (self.x[2] - x0[2]);
-            if self.update_axis(2, nu, cfg.tan2_var * inv) == ScalarUpdate::Applied {
-                applied += n;
-            }
+        if n > 0
+            && den > 1e-12
+            && self.update_axis_scaled(2, num, den, self.x[2] - x0[2], cfg.tan2_var)
+        {
+            applied += n;
         }
         applied
+    }
+
+    /// [`Self::update_axis`] of component `i` with innovation `ν = num/den - offset` and noise
+    /// variance `r/den` (`den > 0`), with one division instead of three: with
+    /// `S' = P_ii den + r = S den` and `ι = 1/S'`, `κ = 1/S = den ι`, `κ S = ι S'` and
+    /// `κ ν = num ι - κ offset`. Returns true when applied.
+    fn update_axis_scaled(&mut self, i: usize, num: f32, den: f32, offset: f32, r: f32) -> bool {
+        let u = [self.P[0][i], self.P[1][i], self.P[2][i], self.P[3][i]];
+        let sp = u[i] * den + r;
+        if !(sp > 0.0) || !sp.is_finite() || !num.is_finite() || !offset.is_finite() {
+            return false;
+        }
+        let iota = 1.0 / sp;
+        let kappa = den * iota;
+        let gamma = kappa * (iota * sp - 2.0);
+        let k_nu = num * iota - kappa * offset;
+        if !k_nu.is_finite() {
+            return false;
+        }
+        self.rank_one(u, gamma, k_nu);
+        true
+    }
+
+    /// `P ← P + γ u uᵀ` on the upper triangle, mirrored, and `x ← x + u κν`.
+    #[inline]
+    fn rank_one(&mut self, u: [f32; 4], gamma: f32, k_nu: f32) {
+        let gu = [gamma * u[0], gamma * u[1], gamma * u[2], gamma * u[3]];
+        let mut Pn = self.P;
+        for i in 0..4 {
+            for j in i..4 {
+                let v = self.P[i][j] + gu[i] * u[j];
+                Pn[i][j] = v;
+                Pn[j][i] = v;
+            }
+        }
+        self.P = Pn;
+        for i in 0..4 {
+            self.x[i] += u[i] * k_nu;
+        }
     }
 }
 

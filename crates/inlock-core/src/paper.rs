@@ -172,7 +172,10 @@ impl PaperEstimator {
             1.0
         };
         let z = self.z_m();
-        match self.cf.correct_optical(&m.r, &self.optical_geom, z, gain) {
+        match self
+            .cf
+            .apply_optical_heading(&m.r, &self.optical_geom, z, gain)
+        {
             Ok(_) => {
                 if !self.cf.is_initialised() {
                     // No IMU yet: the filter holds the optical yaw of a level receiver.

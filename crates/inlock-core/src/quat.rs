@@ -37,6 +37,20 @@ pub fn normalize(q: [f32; 4]) -> Option<[f32; 4]> {
     Some([q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv])
 }
 
+/// `a x + b y` where `x`, `y` are constants of the geometry: a product whose constant is ±0 is
+/// skipped (on the soft-float MCU each saves a multiplication and an addition). Same value as
+/// the plain expression for finite `a`, `b`, up to the sign of a zero result.
+#[inline]
+pub fn lin2(a: f32, x: f32, b: f32, y: f32) -> f32 {
+    let (zx, zy) = (x.to_bits() << 1 == 0, y.to_bits() << 1 == 0);
+    match (zx, zy) {
+        (true, true) => 0.0,
+        (true, false) => b * y,
+        (false, true) => a * x,
+        (false, false) => a * x + b * y,
+    }
+}
+
 /// Rotates vector `v` by unit quaternion `q`: `R(q) v`.
 #[inline]
 pub fn rotate(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {

@@ -138,6 +138,9 @@ pub struct ComplementaryFilter {
     prev_gyro: [f32; 3],
     steady: bool,
     initialised: bool,
+    /// Cache of [`Self::lerp_c1`]: the gain's bits and `2 (1 - gain) / gain`.
+    lerp_gain_bits: u32,
+    lerp_c1: f32,
 }
 
 // imu_tools' rest detector thresholds (complementary_filter.cpp).
@@ -155,6 +158,9 @@ impl ComplementaryFilter {
             prev_gyro: [0.0; 3],
             steady: false,
             initialised: false,
+            // NaN bits: no gain matches, the first LERP step computes the constant.
+            lerp_gain_bits: f32::NAN.to_bits(),
+            lerp_c1: f32::NAN,
         }
     }
 
@@ -316,7 +322,7 @@ impl ComplementaryFilter {
         // Prediction (eqs. 36–37): p = q + ½ dt q ⊗ (0, ω) = q ⊗ (1, ω dt/2). Its norm is
         // known, |p|² = |q|² (1 + |ω dt/2|²) with |q| = 1, so instead of normalising p here
         // (the final product is normalised anyway) the rotation below divides by it.
-        let h = 0.5 * dt_s;
+        let h = quat::half(dt_s);
         let (wx, wy, wz) = (w[0] * h, w[1] * h, w[2] * h);
         let [q0, q1, q2, q3] = self.q;
         let p = [
@@ -355,17 +361,21 @@ impl ComplementaryFilter {
         ];
         // One division for both scale factors: 1/|a| = ν/(|a| ν), 2/(|a| ν).
         let inv = 1.0 / (n * nu);
-        let (ka, kv) = (nu * inv, 2.0 * inv);
+        let (ka, kv) = (nu * inv, quat::twice(inv));
         let g = [
             a[0] * ka + v[0] * kv,
             a[1] * ka + v[1] * kv,
             a[2] * ka + v[2] * kv,
         ];
         // Δq_acc (eq. 40, conjugated for body → world) = [w, g_y/(2w), -g_x/(2w), 0].
-        let dw = libm::sqrtf((0.5 * (g[2] + 1.0)).max(1e-12));
-        let d = if dw > self.cfg.slerp_threshold {
-            // LERP with identity (eq. 41), left unnormalised: the product below is normalised,
-            // so the blend is scaled by w (> threshold > 0) to drop the division by it.
+        let dw = libm::sqrtf((quat::half(g[2] + 1.0)).max(1e-12));
+        let c1 = self.lerp_c1(gain);
+        let d = if dw > self.cfg.slerp_threshold && c1.is_finite() {
+            // LERP with identity (eq. 41), [(1 - α) + α w, α g_y/(2w), -α g_x/(2w)], left
+            // unnormalised: the product below is normalised, so the blend is scaled by
+            // 2w/α > 0, giving [(2(1 - α)/α + 2w) w, g_y, -g_x] with no division.
+            [(c1 + quat::twice(dw)) * dw, g[1], -g[0]]
+        } else if dw > self.cfg.slerp_threshold {
             let k = 0.5 * gain;
             [((1.0 - gain) + gain * dw) * dw, g[1] * k, -g[0] * k]
         } else {
@@ -388,6 +398,17 @@ impl ComplementaryFilter {
             self.q = r;
         }
         Ok(())
+    }
+
+    /// `2 (1 - α) / α` for the LERP blend of [`Self::update_imu`], cached for the last `α`
+    /// (bit pattern; recomputed when the gain changes, e.g. adaptive gain).
+    #[inline]
+    fn lerp_c1(&mut self, gain: f32) -> f32 {
+        if gain.to_bits() != self.lerp_gain_bits {
+            self.lerp_c1 = 2.0 * (1.0 - gain) / gain;
+            self.lerp_gain_bits = gain.to_bits();
+        }
+        self.lerp_c1
     }
 
     /// Magnetometer correction (Valenti sec. 4.2; world North-West-Up): turns the horizontal
@@ -484,26 +505,26 @@ impl ComplementaryFilter {
         z_m: f32,
         gain: f32,
     ) -> Result<(f32, f32, f32), CfError> {
-        use crate::quat::lin2;
+        use crate::quat::{add_nz, lin2, twice};
         let q = self.q;
         let [w, x, y, z] = q;
         // The rotation matrix entries needed (columns 0 and 1; column 2 only for z_j != 0).
         let (xx, yy, zz) = (x * x, y * y, z * z);
         let (xy, xz, yz) = (x * y, x * z, y * z);
         let (wx, wy, wz) = (w * x, w * y, w * z);
-        let r00 = 1.0 - 2.0 * (yy + zz);
-        let r10 = 2.0 * (xy + wz);
-        let r20 = 2.0 * (xz - wy);
-        let r01 = 2.0 * (xy - wz);
-        let r11 = 1.0 - 2.0 * (xx + zz);
-        let r21 = 2.0 * (yz + wx);
+        let r00 = 1.0 - twice(yy + zz);
+        let r10 = twice(xy + wz);
+        let r20 = twice(xz - wy);
+        let r01 = twice(xy - wz);
+        let r11 = 1.0 - twice(xx + zz);
+        let r21 = twice(yz + wx);
         // Only the x and y rows of the rotated baselines are used. `lin2` skips the products
         // with the geometry's zero coordinates (the paper board has five).
         let rot = |v: [f32; 3]| -> [f32; 2] {
             let mut o = [lin2(r00, v[0], r01, v[1]), lin2(r10, v[0], r11, v[1])];
             if !geom.level_body {
-                let r02 = 2.0 * (xz + wy);
-                let r12 = 2.0 * (yz - wx);
+                let r02 = twice(xz + wy);
+                let r12 = twice(yz - wx);
                 o[0] += r02 * v[2];
                 o[1] += r12 * v[2];
             }
@@ -514,13 +535,13 @@ impl ComplementaryFilter {
         let zrow = |v: [f32; 3]| -> f32 {
             let mut o = lin2(r20, v[0], r21, v[1]);
             if !geom.level_body {
-                o += (1.0 - 2.0 * (xx + yy)) * v[2];
+                o += (1.0 - twice(xx + yy)) * v[2];
             }
             o
         };
         let (za, zb, zc) = (zrow(geom.pd[0]), zrow(geom.pd[1]), zrow(geom.pd[2]));
-        let m0 = r[0] * (z_m + za);
-        let (b1, b2) = (m0 - r[1] * (z_m + zb), m0 - r[2] * (z_m + zc));
+        let m0 = r[0] * add_nz(z_m, za);
+        let (b1, b2) = (m0 - r[1] * add_nz(z_m, zb), m0 - r[2] * add_nz(z_m, zc));
         // Rows: c Δx' - s Δy' = b  (k = B, C).
         let (a11, a12, a21, a22) = (db[0], -db[1], dc[0], -dc[1]);
         let det = a11 * a22 - a12 * a21;
@@ -547,7 +568,7 @@ impl ComplementaryFilter {
         let (d0, d3) = 'blend: {
             if c >= 0.0 {
                 let u = n + c;
-                let sq = libm::sqrtf((n + n) * u);
+                let sq = libm::sqrtf(twice(n) * u);
                 // cos(δ/2) = u/√(2nu) > threshold.
                 if u > thr * sq {
                     break 'blend ((1.0 - gain) * sq + gain * u, gain * s);

@@ -12,6 +12,7 @@
 #![allow(non_snake_case)]
 
 use crate::config::{EkfConfig, Jacobian};
+use crate::quat::{add_nz, opaque, twice};
 use crate::types::PD_COUNT;
 
 /// 4×4 covariance, row-major.
@@ -317,8 +318,13 @@ impl Ekf {
         for j in 0..PD_COUNT {
             if r_ok[j] {
                 let hx = obs.inv_dz[j];
-                num += hx * (r[j] - (x0[0] + obs.ox[j]) * hx);
-                den += inv_dz2[j];
+                let t = hx * (r[j] - add_nz(x0[0], obs.ox[j]) * hx);
+                // The first term starts the sums (no addition to zero).
+                (num, den) = if n == 0 {
+                    (t, inv_dz2[j])
+                } else {
+                    (num + opaque(t), den + inv_dz2[j])
+                };
                 n += 1;
             }
         }
@@ -329,12 +335,16 @@ impl Ekf {
         let (mut num, mut den, mut n) = (0.0f32, 0.0f32, 0u32);
         for j in 0..PD_COUNT {
             if g_ok[j] {
-                let dx = x0[0] + obs.ox[j];
-                let dy = x0[2] + obs.oy[j];
+                let dx = add_nz(x0[0], obs.ox[j]);
+                let dy = add_nz(x0[2], obs.oy[j]);
                 let h0 = (dx * dx + dy * dy) * inv_dz2[j];
-                let hy = 2.0 * dy * inv_dz2[j];
-                num += hy * (g[j] - h0);
-                den += hy * hy;
+                let hy = twice(dy * inv_dz2[j]);
+                let (t, t2) = (hy * (g[j] - h0), hy * hy);
+                (num, den) = if n == 0 {
+                    (t, t2)
+                } else {
+                    (num + opaque(t), den + t2)
+                };
                 n += 1;
             }
         }
@@ -360,7 +370,11 @@ impl Ekf {
         let iota = 1.0 / sp;
         let kappa = den * iota;
         let gamma = kappa * (iota * sp - 2.0);
-        let k_nu = num * iota - kappa * offset;
+        let k_nu = if offset.to_bits() << 1 == 0 {
+            num * iota
+        } else {
+            num * iota - kappa * crate::quat::opaque(offset)
+        };
         if !k_nu.is_finite() {
             return false;
         }

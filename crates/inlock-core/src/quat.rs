@@ -37,6 +37,50 @@ pub fn normalize(q: [f32; 4]) -> Option<[f32; 4]> {
     Some([q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv])
 }
 
+/// `x`, hidden from the optimiser. LLVM treats a soft-float operation as cheap and executes
+/// both arms of a short branch followed by a select, which would make every skipped product
+/// below cost its full ~50-70 instructions anyway; an opaque operand in each arm keeps the
+/// branch (cost: a store and a load, only on the arm taken).
+#[inline(always)]
+pub fn opaque(x: f32) -> f32 {
+    core::hint::black_box(x)
+}
+
+/// `2 x`, exactly, by incrementing the exponent (a soft-float multiplication costs ~50
+/// instructions on the MCU; LLVM turns `2.0 * x` into `x + x`, which costs more). Zero,
+/// subnormal, overflowing and non-finite inputs take the ordinary multiplication.
+#[inline]
+pub fn twice(x: f32) -> f32 {
+    let b = x.to_bits();
+    if ((b >> 23) & 0xff).wrapping_sub(1) < 253 {
+        f32::from_bits(b + (1 << 23))
+    } else {
+        x * opaque(2.0)
+    }
+}
+
+/// `x / 2`, exactly, by decrementing the exponent where the result stays normal (otherwise
+/// the ordinary multiplication by 0.5).
+#[inline]
+pub fn half(x: f32) -> f32 {
+    let b = x.to_bits();
+    if ((b >> 23) & 0xff).wrapping_sub(2) < 253 {
+        f32::from_bits(b - (1 << 23))
+    } else {
+        x * opaque(0.5)
+    }
+}
+
+/// `a + b` where `b` comes from [`lin2`] on geometry constants: skipped when `b` is ±0.
+#[inline]
+pub fn add_nz(a: f32, b: f32) -> f32 {
+    if b.to_bits() << 1 == 0 {
+        a
+    } else {
+        a + opaque(b)
+    }
+}
+
 /// `a x + b y` where `x`, `y` are constants of the geometry: a product whose constant is ±0 is
 /// skipped (on the soft-float MCU each saves a multiplication and an addition). Same value as
 /// the plain expression for finite `a`, `b`, up to the sign of a zero result.
@@ -45,9 +89,9 @@ pub fn lin2(a: f32, x: f32, b: f32, y: f32) -> f32 {
     let (zx, zy) = (x.to_bits() << 1 == 0, y.to_bits() << 1 == 0);
     match (zx, zy) {
         (true, true) => 0.0,
-        (true, false) => b * y,
-        (false, true) => a * x,
-        (false, false) => a * x + b * y,
+        (true, false) => b * opaque(y),
+        (false, true) => a * opaque(x),
+        (false, false) => a * opaque(x) + b * y,
     }
 }
 
@@ -81,8 +125,8 @@ pub fn z_axis(q: [f32; 4]) -> [f32; 3] {
 #[inline]
 pub fn yaw_cs_raw(q: [f32; 4]) -> (f32, f32) {
     (
-        1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]),
-        2.0 * (q[0] * q[3] + q[1] * q[2]),
+        1.0 - twice(q[2] * q[2] + q[3] * q[3]),
+        twice(q[0] * q[3] + q[1] * q[2]),
     )
 }
 
@@ -149,6 +193,45 @@ pub fn all_finite<const N: usize>(v: &[f32; N]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn twice_and_half_are_exact() {
+        let mut vals = std::vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            3.0e38,
+            -3.0e38,
+            f32::MAX,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1e-40,
+            -1e-40,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1.7014118e38,
+            2.3509887e-38,
+            1.1754944e-38,
+        ];
+        let mut x = 0x1234_5678u32;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            vals.push(f32::from_bits(x));
+        }
+        for v in vals {
+            let (t, h) = (twice(v), half(v));
+            if v.is_nan() {
+                assert!(t.is_nan() && h.is_nan());
+            } else {
+                assert_eq!(t.to_bits(), (v * 2.0).to_bits(), "2 * {v:e}");
+                assert_eq!(h.to_bits(), (v * 0.5).to_bits(), "{v:e} / 2");
+            }
+        }
+    }
 
     #[test]
     fn rotate_matches_sandwich_product() {

@@ -308,7 +308,7 @@ impl ComplementaryFilter {
         }
         let a = accel_m_s2;
         let n2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-        if !(n2 > 1e-20 && n2.is_finite()) {
+        if !quat::gt_finite(n2, 1e-20) {
             return Err(CfError::AccelerometerNormZero);
         }
         let n = libm::sqrtf(n2);
@@ -332,7 +332,7 @@ impl ComplementaryFilter {
             q3 + q0 * wz + q1 * wy - q2 * wx,
         ];
         let nu = 1.0 + (wx * wx + wy * wy + wz * wz);
-        if !nu.is_finite() {
+        if !quat::finite(nu) {
             return Err(CfError::NonFinite);
         }
         let gain = if self.cfg.do_adaptive_gain {
@@ -340,7 +340,7 @@ impl ComplementaryFilter {
         } else {
             self.cfg.gain_acc
         };
-        if !(gain > 0.0) {
+        if !quat::gt(gain, 0.0) {
             if let Some(p) = quat::normalize(p) {
                 self.q = p;
             }
@@ -368,14 +368,23 @@ impl ComplementaryFilter {
             a[2] * ka + v[2] * kv,
         ];
         // Δq_acc (eq. 40, conjugated for body → world) = [w, g_y/(2w), -g_x/(2w), 0].
-        let dw = libm::sqrtf((quat::half(g[2] + 1.0)).max(1e-12));
+        // max(·, 1e-12) by integer compare (NaN also gives 1e-12, as f32::max does).
+        let hv = quat::half(g[2] + 1.0);
+        let hb = quat::bits(hv);
+        let hv = if hb > 1e-12f32.to_bits() && hb <= 0x7f80_0000 {
+            hv
+        } else {
+            1e-12
+        };
+        let dw = libm::sqrtf(hv);
         let c1 = self.lerp_c1(gain);
-        let d = if dw > self.cfg.slerp_threshold && c1.is_finite() {
+        let lerp = quat::gt(dw, self.cfg.slerp_threshold);
+        let d = if lerp && quat::finite(c1) {
             // LERP with identity (eq. 41), [(1 - α) + α w, α g_y/(2w), -α g_x/(2w)], left
             // unnormalised: the product below is normalised, so the blend is scaled by
             // 2w/α > 0, giving [(2(1 - α)/α + 2w) w, g_y, -g_x] with no division.
             [(c1 + quat::twice(dw)) * dw, g[1], -g[0]]
-        } else if dw > self.cfg.slerp_threshold {
+        } else if lerp {
             let k = 0.5 * gain;
             [((1.0 - gain) + gain * dw) * dw, g[1] * k, -g[0] * k]
         } else {
@@ -549,16 +558,16 @@ impl ComplementaryFilter {
             return Err(CfError::DegenerateGeometry);
         }
         let (mut c, mut s) = (b1 * a22 - a12 * b2, a11 * b2 - b1 * a21);
-        if det < 0.0 {
+        if quat::gt(0.0, det) {
             c = -c;
             s = -s;
         }
         let n2 = c * c + s * s;
-        if !(n2 > 1e-30 && n2.is_finite()) {
+        if !quat::gt_finite(n2, 1e-30) {
             return Err(CfError::DegenerateGeometry);
         }
         let n = libm::sqrtf(n2);
-        if !(gain > 0.0) {
+        if !quat::gt(gain, 0.0) {
             return Ok((c, s, n));
         }
         let thr = self.cfg.slerp_threshold;
@@ -566,11 +575,11 @@ impl ComplementaryFilter {
         // quaternion is [u, 0, 0, s] / √(2 n u) (|(u, s)|² = 2 n u). The LERP blend is scaled by
         // √(2 n u) > 0, which the final normalisation removes: no division.
         let (d0, d3) = 'blend: {
-            if c >= 0.0 {
+            if quat::ge(c, 0.0) {
                 let u = n + c;
                 let sq = libm::sqrtf(twice(n) * u);
                 // cos(δ/2) = u/√(2nu) > threshold.
-                if u > thr * sq {
+                if quat::gt(u, thr * sq) {
                     break 'blend ((1.0 - gain) * sq + gain * u, gain * s);
                 }
             }

@@ -12,7 +12,7 @@
 #![allow(non_snake_case)]
 
 use crate::config::{EkfConfig, Jacobian};
-use crate::quat::{add_nz, opaque, twice};
+use crate::quat::{add_nz, bits, finite, gt, gt_finite, opaque, twice};
 use crate::types::PD_COUNT;
 
 /// 4×4 covariance, row-major.
@@ -99,9 +99,11 @@ impl Ekf {
 
     /// True when the state and covariance are finite and the covariance diagonal positive.
     pub fn is_healthy(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite())
-            && self.P.iter().flatten().all(|v| v.is_finite())
-            && (0..4).all(|i| self.P[i][i] > 0.0)
+        // Integer tests (soft-float compares are calls on the MCU): finite, then a finite
+        // value is > 0 exactly when its bit pattern is a positive i32.
+        self.x.iter().all(|&v| finite(v))
+            && self.P.iter().flatten().all(|&v| finite(v))
+            && (0..4).all(|i| bits(self.P[i][i]) as i32 > 0)
     }
 
     /// Prediction (eqs. 51, 53) over `dt_s` with heading `(c, s)`; velocities are a random walk
@@ -328,7 +330,7 @@ impl Ekf {
                 n += 1;
             }
         }
-        if n > 0 && den > 0.0 && self.update_axis_scaled(0, num, den, 0.0, cfg.ratio_var) {
+        if n > 0 && gt(den, 0.0) && self.update_axis_scaled(0, num, den, 0.0, cfg.ratio_var) {
             applied += n;
         }
         // Range rows (paper Jacobian): H_j = 2 dy_j/dz_j² e_y, ν_j = g_j - h_j(X0) - H_j (y - y0).
@@ -349,7 +351,7 @@ impl Ekf {
             }
         }
         if n > 0
-            && den > 1e-12
+            && gt(den, 1e-12)
             && self.update_axis_scaled(2, num, den, self.x[2] - x0[2], cfg.tan2_var)
         {
             applied += n;
@@ -364,18 +366,18 @@ impl Ekf {
     fn update_axis_scaled(&mut self, i: usize, num: f32, den: f32, offset: f32, r: f32) -> bool {
         let u = [self.P[0][i], self.P[1][i], self.P[2][i], self.P[3][i]];
         let sp = u[i] * den + r;
-        if !(sp > 0.0) || !sp.is_finite() || !num.is_finite() || !offset.is_finite() {
+        if !gt_finite(sp, 0.0) || !finite(num) || !finite(offset) {
             return false;
         }
         let iota = 1.0 / sp;
         let kappa = den * iota;
         let gamma = kappa * (iota * sp - 2.0);
-        let k_nu = if offset.to_bits() << 1 == 0 {
+        let k_nu = if bits(offset) << 1 == 0 {
             num * iota
         } else {
             num * iota - kappa * crate::quat::opaque(offset)
         };
-        if !k_nu.is_finite() {
+        if !finite(k_nu) {
             return false;
         }
         self.rank_one(u, gamma, k_nu);

@@ -248,7 +248,7 @@ impl PaperEstimator {
         let (c, s) = {
             let (c, s) = quat::yaw_cs_raw(self.cf.quaternion());
             let n2 = c * c + s * s;
-            if n2 > 1e-12 {
+            if quat::gt(n2, 1e-12) {
                 let k = 1.0 / libm::sqrtf(n2);
                 (c * k, s * k)
             } else {

@@ -30,7 +30,7 @@ pub fn norm(q: [f32; 4]) -> f32 {
 #[inline]
 pub fn normalize(q: [f32; 4]) -> Option<[f32; 4]> {
     let n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
-    if !(n2 > 1e-30 && n2.is_finite()) {
+    if !gt_finite(n2, 1e-30) {
         return None;
     }
     let inv = 1.0 / libm::sqrtf(n2);
@@ -44,6 +44,59 @@ pub fn normalize(q: [f32; 4]) -> Option<[f32; 4]> {
 #[inline(always)]
 pub fn opaque(x: f32) -> f32 {
     core::hint::black_box(x)
+}
+
+/// The bit pattern of `x`, hidden from the optimiser: LLVM turns bit tests on floats back
+/// into soft-float compares (`x.to_bits() << 1 == 0` into `x == 0.0`, a ~20-instruction call),
+/// and `f32::is_finite` is itself a float compare.
+#[inline(always)]
+pub fn bits(x: f32) -> u32 {
+    core::hint::black_box(x.to_bits())
+}
+
+/// `x.is_finite()` by integer test of the exponent.
+#[inline(always)]
+pub fn finite(x: f32) -> bool {
+    bits(x) & 0x7f80_0000 != 0x7f80_0000
+}
+
+/// `lo < x && x.is_finite()` for `lo` +0.0 or positive finite, by integer compare (positive
+/// floats order like their bit patterns; negatives and NaN fall outside the interval).
+#[inline(always)]
+pub fn gt_finite(x: f32, lo: f32) -> bool {
+    let b = bits(x);
+    b > lo.to_bits() && b < 0x7f80_0000
+}
+
+/// Ordering key of a non-NaN bit pattern: integers that order like the floats (-0 just
+/// below +0).
+#[inline(always)]
+fn order_key(b: u32) -> i32 {
+    let i = b as i32;
+    i ^ ((((i >> 31) as u32) >> 1) as i32)
+}
+
+/// `x > t` exactly as IEEE-754 (false when either is NaN, `+0 > -0` false), by integer
+/// operations: a soft-float compare is a ~25-instruction call on the MCU.
+#[inline(always)]
+pub fn gt(x: f32, t: f32) -> bool {
+    let (a, b) = (bits(x), bits(t));
+    let (ma, mb) = (a & 0x7fff_ffff, b & 0x7fff_ffff);
+    if ma > 0x7f80_0000 || mb > 0x7f80_0000 || (ma | mb) == 0 {
+        return false;
+    }
+    order_key(a) > order_key(b)
+}
+
+/// `x >= t` exactly as IEEE-754 (false when either is NaN, `-0 >= +0` true).
+#[inline(always)]
+pub fn ge(x: f32, t: f32) -> bool {
+    let (a, b) = (bits(x), bits(t));
+    let (ma, mb) = (a & 0x7fff_ffff, b & 0x7fff_ffff);
+    if ma > 0x7f80_0000 || mb > 0x7f80_0000 {
+        return false;
+    }
+    (ma | mb) == 0 || order_key(a) >= order_key(b)
 }
 
 /// `2 x`, exactly, by incrementing the exponent (a soft-float multiplication costs ~50
@@ -74,11 +127,7 @@ pub fn half(x: f32) -> f32 {
 /// `a + b` where `b` comes from [`lin2`] on geometry constants: skipped when `b` is ±0.
 #[inline]
 pub fn add_nz(a: f32, b: f32) -> f32 {
-    if b.to_bits() << 1 == 0 {
-        a
-    } else {
-        a + opaque(b)
-    }
+    if bits(b) << 1 == 0 { a } else { a + opaque(b) }
 }
 
 /// `a x + b y` where `x`, `y` are constants of the geometry: a product whose constant is ±0 is
@@ -86,7 +135,7 @@ pub fn add_nz(a: f32, b: f32) -> f32 {
 /// the plain expression for finite `a`, `b`, up to the sign of a zero result.
 #[inline]
 pub fn lin2(a: f32, x: f32, b: f32, y: f32) -> f32 {
-    let (zx, zy) = (x.to_bits() << 1 == 0, y.to_bits() << 1 == 0);
+    let (zx, zy) = (bits(x) << 1 == 0, bits(y) << 1 == 0);
     match (zx, zy) {
         (true, true) => 0.0,
         (true, false) => b * opaque(y),
@@ -193,6 +242,47 @@ pub fn all_finite<const N: usize>(v: &[f32; N]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn integer_compares_match_float_compares() {
+        let mut vals = std::vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            1e-12,
+            -1e-12,
+            0.9,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            1e-40,
+            -1e-40,
+            f32::MIN_POSITIVE,
+        ];
+        let mut x = 0x9e37_79b9u32;
+        for _ in 0..2000 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            vals.push(f32::from_bits(x));
+        }
+        for &a in &vals {
+            for &b in &vals[..64] {
+                assert_eq!(gt(a, b), a > b, "{a:e} > {b:e}");
+                assert_eq!(gt(b, a), b > a, "{b:e} > {a:e}");
+                assert_eq!(ge(a, b), a >= b, "{a:e} >= {b:e}");
+                assert_eq!(ge(b, a), b >= a, "{b:e} >= {a:e}");
+            }
+            assert_eq!(finite(a), a.is_finite(), "{a:e}");
+            for lo in [0.0f32, 1e-30, 1e-20, 1e-12] {
+                assert_eq!(gt_finite(a, lo), a > lo && a.is_finite(), "{a:e} vs {lo:e}");
+            }
+        }
+    }
 
     #[test]
     fn twice_and_half_are_exact() {

@@ -61,6 +61,8 @@ impl CompareCell {
         vec![
             format!("receiver.height_m={}", self.height_m),
             format!("robot.cruise_speed_m_s={}", self.speed_m_s),
+            // The Burger's 0.22 m/s limit would cap the faster cells: raise it with the cell.
+            format!("robot.max_speed_m_s={}", self.speed_m_s.max(0.22)),
         ]
     }
 }
@@ -640,5 +642,86 @@ mod diag {
             );
         }
         println!("truth z0 {:.4}", out.truth[0].position_m[2]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A reduced `inlock-sim compare`: the 2 m, 0.2 m/s cell with and without 10 % occlusion,
+    /// two seeds. It asserts the issue-8 goals this cell meets in the full sweep (README table):
+    /// no divergence in either mode-cell for full mode, and, under occlusion, full mode's
+    /// position RMSE at most half of paper mode's. The goals the cell does not reliably meet
+    /// (heading ≤ 0.02 rad and height ≤ 2 cm sit within a few % of their limits, the 2× ratio
+    /// without occlusion is not reached) are printed, not asserted.
+    #[test]
+    fn reduced_sweep_meets_the_goals_it_meets_in_the_full_sweep() {
+        let spec = CompareSpec {
+            scenario: workspace_path("data/scenarios/default.toml"),
+            calibration_scenario: workspace_path("data/scenarios/calibration.toml"),
+            cells: vec![
+                CompareCell {
+                    height_m: 2.0,
+                    speed_m_s: 0.2,
+                    occlusion: 0.0,
+                },
+                CompareCell {
+                    height_m: 2.0,
+                    speed_m_s: 0.2,
+                    occlusion: 0.1,
+                },
+            ],
+            seeds: 2,
+            duration_s: 60.0,
+            set: Vec::new(),
+        };
+        let rows = run_compare(&spec, &Config::paper_default(), &|| {}).expect("compare runs");
+        println!("{}", table(&rows));
+        for r in &rows {
+            assert_eq!(r.failed, 0, "calibrations failed: {r:?}");
+            assert_eq!(r.full.runs, 2);
+            assert!(r.full.pos_rmse_m.is_finite() && r.paper.pos_rmse_m.is_finite());
+            assert_eq!(r.full.diverged, 0, "full mode diverged: {r:?}");
+        }
+        let occl = &rows[1];
+        assert!(
+            occl.full.pos_rmse_m <= goals::POSITION_RATIO * occl.paper.pos_rmse_m,
+            "occluded cell: full {} m vs paper {} m",
+            occl.full.pos_rmse_m,
+            occl.paper.pos_rmse_m
+        );
+    }
+
+    #[test]
+    fn divergence_needs_more_than_a_second_above_20_cm() {
+        let truth: Vec<Truth> = (0..400u64)
+            .map(|k| Truth {
+                t_us: k * 10_000,
+                position_m: [0.0, 1.0, -2.0],
+                q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            })
+            .collect();
+        let est = |t_us: u64, dx: f32| Estimate {
+            t_us,
+            position_m: [dx, 1.0, -2.0],
+            velocity_body_m_s: [0.0; 2],
+            q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            position_cov_m2: [0.0; 9],
+            yaw_var_rad2: 0.0,
+            health: Health::INITIALISED,
+        };
+        // 0.9 s at 30 cm error (after the 2 s warm-up): not a divergence; 1.2 s is.
+        let short: Vec<Estimate> = (0..120u64)
+            .map(|k| est(k * 30_000, if (70..100).contains(&k) { 0.3 } else { 0.0 }))
+            .collect();
+        let long: Vec<Estimate> = (0..120u64)
+            .map(|k| est(k * 30_000, if (70..111).contains(&k) { 0.3 } else { 0.0 }))
+            .collect();
+        assert!(!score(&short, &truth).diverged());
+        assert!(score(&long, &truth).diverged());
+        let s = score(&short, &truth);
+        // 30 scored frames have 0.3 m error (0.3 in f32: 1e-6 relative).
+        assert!((s.pos_sq - 0.09 * 30.0).abs() < 1e-5, "{}", s.pos_sq);
     }
 }

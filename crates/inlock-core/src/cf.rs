@@ -141,6 +141,9 @@ pub struct ComplementaryFilter {
     /// Cache of [`Self::lerp_c1`]: the gain's bits and `2 (1 - gain) / gain`.
     lerp_gain_bits: u32,
     lerp_c1: f32,
+    /// Cache of [`Self::optical_c`].
+    optical_gain_bits: u32,
+    optical_c: f32,
 }
 
 // imu_tools' rest detector thresholds (complementary_filter.cpp).
@@ -161,6 +164,8 @@ impl ComplementaryFilter {
             // NaN bits: no gain matches, the first LERP step computes the constant.
             lerp_gain_bits: f32::NAN.to_bits(),
             lerp_c1: f32::NAN,
+            optical_gain_bits: f32::NAN.to_bits(),
+            optical_c: f32::NAN,
         }
     }
 
@@ -360,16 +365,16 @@ impl ComplementaryFilter {
             p[0] * t[2] + (u0 * t[1] - u1 * t[0]),
         ];
         // One division for both scale factors: 1/|a| = ν/(|a| ν), 2/(|a| ν).
-        let inv = 1.0 / (n * nu);
-        let (ka, kv) = (nu * inv, quat::twice(inv));
-        let g = [
-            a[0] * ka + v[0] * kv,
-            a[1] * ka + v[1] * kv,
-            a[2] * ka + v[2] * kv,
-        ];
+        // g = (ν a + 2 v) / (|a| ν). Its x and y components enter the fast blend below only up
+        // to a common positive scale, so they stay unscaled there (G = |a| ν g).
+        let m = n * nu;
+        let inv = 1.0 / m;
+        let gx = a[0] * nu + quat::twice(v[0]);
+        let gy = a[1] * nu + quat::twice(v[1]);
+        let g2 = (a[2] * nu + quat::twice(v[2])) * inv;
         // Δq_acc (eq. 40, conjugated for body → world) = [w, g_y/(2w), -g_x/(2w), 0].
         // max(·, 1e-12) by integer compare (NaN also gives 1e-12, as f32::max does).
-        let hv = quat::half(g[2] + 1.0);
+        let hv = quat::half(g2 + 1.0);
         let hb = quat::bits(hv);
         let hv = if hb > 1e-12f32.to_bits() && hb <= 0x7f80_0000 {
             hv
@@ -382,18 +387,14 @@ impl ComplementaryFilter {
         let d = if lerp && quat::finite(c1) {
             // LERP with identity (eq. 41), [(1 - α) + α w, α g_y/(2w), -α g_x/(2w)], left
             // unnormalised: the product below is normalised, so the blend is scaled by
-            // 2w/α > 0, giving [(2(1 - α)/α + 2w) w, g_y, -g_x] with no division.
-            [(c1 + quat::twice(dw)) * dw, g[1], -g[0]]
+            // 2w |a| ν/α > 0, giving [(2(1 - α)/α + 2w) w |a| ν, G_y, -G_x] with no division.
+            [(c1 + quat::twice(dw)) * dw * m, gy, -gx]
         } else if lerp {
-            let k = 0.5 * gain;
-            [((1.0 - gain) + gain * dw) * dw, g[1] * k, -g[0] * k]
+            let k = 0.5 * gain * inv;
+            [((1.0 - gain) + gain * dw) * dw, gy * k, -gx * k]
         } else {
-            let k = 0.5 / dw;
-            let (b, _) = blend_identity(
-                [dw, g[1] * k, -g[0] * k, 0.0],
-                gain,
-                self.cfg.slerp_threshold,
-            );
+            let k = 0.5 / dw * inv;
+            let (b, _) = blend_identity([dw, gy * k, -gx * k, 0.0], gain, self.cfg.slerp_threshold);
             [b[0], b[1], b[2]]
         };
         // q = Δq ⊗ p (eq. 42) with Δq_z = 0.
@@ -418,6 +419,17 @@ impl ComplementaryFilter {
             self.lerp_gain_bits = gain.to_bits();
         }
         self.lerp_c1
+    }
+
+    /// `(1 - β) / β` for the optical LERP blend, cached for the last `β` like
+    /// [`Self::lerp_c1`].
+    #[inline]
+    fn optical_c(&mut self, gain: f32) -> f32 {
+        if gain.to_bits() != self.optical_gain_bits {
+            self.optical_c = (1.0 - gain) / gain;
+            self.optical_gain_bits = gain.to_bits();
+        }
+        self.optical_c
     }
 
     /// Magnetometer correction (Valenti sec. 4.2; world North-West-Up): turns the horizontal
@@ -580,6 +592,11 @@ impl ComplementaryFilter {
                 let sq = libm::sqrtf(twice(n) * u);
                 // cos(δ/2) = u/√(2nu) > threshold.
                 if quat::gt(u, thr * sq) {
+                    // Scaled once more by 1/α: [(1 - α)/α √(2nu) + u, s].
+                    let co = self.optical_c(gain);
+                    if quat::finite(co) {
+                        break 'blend (co * sq + u, s);
+                    }
                     break 'blend ((1.0 - gain) * sq + gain * u, gain * s);
                 }
             }
@@ -601,15 +618,22 @@ impl ComplementaryFilter {
                 (b[0], b[3])
             }
         };
-        // q ← Δq_L ⊗ q with Δq_L = [d0, 0, 0, d3] (eq. 48); one normalisation for both.
+        // q ← Δq_L ⊗ q with Δq_L = [d0, 0, 0, d3] (eq. 48); one normalisation for both. Norms
+        // multiply and q is unit (every step that sets it normalises it), so the product is
+        // normalised by |Δq_L| = √(d0² + d3²): two squares instead of four.
         let out = [
             d0 * w - d3 * z,
             d0 * x - d3 * y,
             d0 * y + d3 * x,
             d0 * z + d3 * w,
         ];
-        if let Some(o) = quat::normalize(out) {
-            self.q = o;
+        let n2 = d0 * d0 + d3 * d3;
+        if quat::gt_finite(n2, 1e-30) {
+            let k = 1.0 / libm::sqrtf(n2);
+            let o = out.map(|v| v * k);
+            if o.iter().all(|&v| quat::finite(v)) {
+                self.q = o;
+            }
         }
         Ok((c, s, n))
     }

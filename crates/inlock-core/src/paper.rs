@@ -40,10 +40,23 @@ pub struct PaperEstimator {
     last_optical_t_us: Option<u64>,
     /// IMU flags since the last estimate (reported with the next one).
     imu_health: Health,
+    /// Last IMU and optical steps, µs, with their value in seconds: the periods repeat, and
+    /// an integer → float conversion and a multiplication are ~100 instructions on the MCU.
+    imu_dt: (u64, f32),
+    optical_dt: (u64, f32),
     last: Estimate,
 }
 
 const US_TO_S: f32 = 1e-6;
+
+/// `d_us` in seconds (`d_us as f32 * 1e-6`), from `cache` when the step repeats.
+#[inline]
+fn seconds(cache: &mut (u64, f32), d_us: u64) -> f32 {
+    if cache.0 != d_us {
+        *cache = (d_us, d_us as f32 * US_TO_S);
+    }
+    cache.1
+}
 
 impl PaperEstimator {
     /// A new estimator. The configuration is expected to be valid ([`Config::validate`]);
@@ -68,6 +81,8 @@ impl PaperEstimator {
             last_imu_t_us: None,
             last_optical_t_us: None,
             imu_health: Health::NO_IMU,
+            imu_dt: (0, 0.0),
+            optical_dt: (0, 0.0),
             last: Estimate {
                 t_us: 0,
                 position_m: [0.0, 0.0, z],
@@ -145,7 +160,7 @@ impl PaperEstimator {
                     }
                 } else if self
                     .cf
-                    .update_imu(s.gyro_rad_s, s.accel_m_s2, d_us as u32 as f32 * US_TO_S)
+                    .update_imu(s.gyro_rad_s, s.accel_m_s2, seconds(&mut self.imu_dt, d_us))
                     .is_err()
                 {
                     h.insert(Health::IMU_REJECTED);
@@ -231,7 +246,7 @@ impl PaperEstimator {
                 health.insert(Health::TIME_BACKWARDS);
                 return self.emit(self.last.t_us, health | Health::COASTING);
             }
-            Some(t0) => Some((f.t_us - t0) as f32 * US_TO_S),
+            Some(t0) => Some(seconds(&mut self.optical_dt, f.t_us - t0)),
             None => None,
         };
         self.last_optical_t_us = Some(f.t_us);

@@ -429,10 +429,7 @@ impl Calibration {
     /// Parses TOML text; `origin` names it in errors.
     #[cfg(feature = "std")]
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, CalibrationError> {
-        let cal: Calibration = toml::from_str(text).map_err(|e| CalibrationError::Parse {
-            origin: origin.into(),
-            message: e.to_string(),
-        })?;
+        let cal: Calibration = crate::toml_io::parse(text, origin)?;
         if !cal.k.iter().flatten().all(|x| x.is_finite()) {
             return Err(CalibrationError::NonFinite {
                 origin: origin.into(),
@@ -451,19 +448,23 @@ impl Calibration {
     /// Reads a TOML calibration file.
     #[cfg(feature = "std")]
     pub fn load(path: impl AsRef<std::path::Path>) -> Result<Self, CalibrationError> {
-        let path = path.as_ref();
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &name)
+        crate::toml_io::load(path.as_ref(), Self::from_toml_str)
     }
 
-    /// Serialises to TOML.
+    /// Serialises to TOML (the text [`Calibration::from_toml_str`] reads back).
     #[cfg(feature = "std")]
-    pub fn to_toml_string(&self) -> std::string::String {
-        toml::to_string(self).unwrap_or_default()
+    pub fn to_toml_string(&self) -> Result<std::string::String, crate::toml_io::TomlWriteError> {
+        crate::toml_io::to_string(self, "calibration")
+    }
+}
+
+#[cfg(feature = "std")]
+impl crate::toml_io::TomlErrors for CalibrationError {
+    fn io(path: std::string::String, source: std::io::Error) -> Self {
+        CalibrationError::Io { path, source }
+    }
+    fn parse(origin: std::string::String, message: std::string::String) -> Self {
+        CalibrationError::Parse { origin, message }
     }
 }
 

@@ -375,10 +375,7 @@ impl Config {
     /// Parses and validates TOML text; `origin` names it in errors (a path or `<string>`).
     #[cfg(feature = "std")]
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            origin: origin.into(),
-            message: e.to_string(),
-        })?;
+        let cfg: Config = crate::toml_io::parse(text, origin)?;
         cfg.validate().map_err(|invalid| ConfigError::Invalid {
             origin: origin.into(),
             invalid,
@@ -389,20 +386,23 @@ impl Config {
     /// Reads, parses and validates a TOML file.
     #[cfg(feature = "std")]
     pub fn load(path: impl AsRef<std::path::Path>) -> Result<Self, ConfigError> {
-        let path = path.as_ref();
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &name)
+        crate::toml_io::load(path.as_ref(), Self::from_toml_str)
     }
 
-    /// Serialises to TOML.
+    /// Serialises to TOML (the text [`Config::from_toml_str`] reads back).
     #[cfg(feature = "std")]
-    pub fn to_toml_string(&self) -> std::string::String {
-        // Serialising plain structs of numbers cannot fail.
-        toml::to_string(self).unwrap_or_default()
+    pub fn to_toml_string(&self) -> Result<std::string::String, crate::toml_io::TomlWriteError> {
+        crate::toml_io::to_string(self, "configuration")
+    }
+}
+
+#[cfg(feature = "std")]
+impl crate::toml_io::TomlErrors for ConfigError {
+    fn io(path: std::string::String, source: std::io::Error) -> Self {
+        ConfigError::Io { path, source }
+    }
+    fn parse(origin: std::string::String, message: std::string::String) -> Self {
+        ConfigError::Parse { origin, message }
     }
 }
 

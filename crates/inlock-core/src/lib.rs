@@ -25,9 +25,13 @@ pub mod model;
 pub mod paper;
 pub mod quat;
 pub mod solver;
+#[cfg(feature = "std")]
+pub mod toml_io;
 pub mod types;
 
 pub use calibration::{Calibration, CalibrationSample, FitError};
 pub use config::{Config, Mode};
 pub use estimator::Estimator;
+#[cfg(feature = "std")]
+pub use toml_io::TomlWriteError;
 pub use types::*;

@@ -24,7 +24,7 @@ fn paper_toml_equals_paper_default() {
 #[test]
 fn toml_round_trip() {
     let def = Config::paper_default();
-    let text = def.to_toml_string();
+    let text = def.to_toml_string().unwrap();
     let back = Config::from_toml_str(&text, "<round trip>").unwrap();
     assert_eq!(back, def);
 }

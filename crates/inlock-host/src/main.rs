@@ -435,8 +435,12 @@ fn estimate_cmd(
 
     let meta = RecordingMeta {
         source: format!("inlock estimate {} ({})", path.display(), rec.meta.source),
-        config_toml: cfg.to_toml_string(),
-        calibration_toml: cal.to_toml_string(),
+        config_toml: cfg
+            .to_toml_string()
+            .context("writing the configuration metadata")?,
+        calibration_toml: cal
+            .to_toml_string()
+            .context("writing the calibration metadata")?,
         scenario_toml: rec.meta.scenario_toml.clone(),
     };
     let mut w = RecordingWriter::create(out, &meta)

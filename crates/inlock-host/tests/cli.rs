@@ -62,7 +62,7 @@ fn recording_with_estimates(path: &Path, tamper: Option<usize>) -> usize {
     let cal = Calibration::from_toml_str(&cal_text, "paper-sim.toml").unwrap();
     let meta = RecordingMeta {
         source: "test:estimate".into(),
-        config_toml: cfg.to_toml_string(),
+        config_toml: cfg.to_toml_string().unwrap(),
         calibration_toml: cal_text,
         scenario_toml: None,
     };

@@ -295,13 +295,19 @@ fn main() -> Result<()> {
             if noise == OnOff::Off {
                 source.push_str(" --noise off");
             }
+            let calibration_toml = match &cal {
+                Some(c) => c
+                    .to_toml_string()
+                    .context("writing the calibration metadata")?,
+                None => String::new(),
+            };
             let opts = RecordOptions {
                 estimator: cal
                     .as_ref()
                     .filter(|_| sc.estimator.enabled)
                     .map(|c| (&cfg, c)),
                 config: &cfg,
-                calibration_toml: cal.as_ref().map(|c| c.to_toml_string()).unwrap_or_default(),
+                calibration_toml,
                 source,
                 created_unix_ns: sc.link.host_epoch_ns,
             };
@@ -356,7 +362,10 @@ fn main() -> Result<()> {
                 rec.frames.len(),
                 rec.reference.len()
             ));
-            text.push_str(&cal.to_toml_string());
+            text.push_str(
+                &cal.to_toml_string()
+                    .with_context(|| format!("{}: writing the calibration", out.display()))?,
+            );
             if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("creating {}", dir.display()))?;

@@ -79,7 +79,10 @@ pub fn write_recording(
 ) -> Result<()> {
     let meta = RecordingMeta {
         source: opt.source.clone(),
-        config_toml: opt.config.to_toml_string(),
+        config_toml: opt
+            .config
+            .to_toml_string()
+            .context("writing the configuration metadata")?,
         calibration_toml: opt.calibration_toml.clone(),
         scenario_toml: Some(sc.source_toml.clone()),
     };

@@ -22,7 +22,7 @@ fn record(sc: &Scenario, seed: u64, path: &Path) -> Vec<u8> {
         &RecordOptions {
             estimator: Some((&cfg, &cal)),
             config: &cfg,
-            calibration_toml: cal.to_toml_string(),
+            calibration_toml: cal.to_toml_string().expect("calibration TOML"),
             source: format!("test seed {seed}"),
             created_unix_ns: sc.link.host_epoch_ns,
         },

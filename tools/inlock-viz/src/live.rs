@@ -216,7 +216,9 @@ fn load_setup(args: &LiveArgs) -> Result<(Config, String, String)> {
         }
         None => String::new(),
     };
-    let cfg_toml = cfg.to_toml_string();
+    let cfg_toml = cfg
+        .to_toml_string()
+        .context("writing the configuration metadata")?;
     Ok((cfg, cfg_toml, cal_toml))
 }
 

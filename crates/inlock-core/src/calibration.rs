@@ -260,48 +260,11 @@ where
     })
 }
 
-/// Solves a symmetric positive-definite 3×3 system by Cholesky; `None` when a pivot is not
-/// clearly positive (relative to the diagonal), i.e. the system is singular or indefinite.
+/// Solves the 3×3 normal equations; `None` when a pivot is not clearly positive (relative to the
+/// diagonal), i.e. the system is singular or indefinite.
 fn solve_spd3(a: [[f32; 3]; 3], b: [f32; 3]) -> Option<[f32; 3]> {
     let tol = 1e-6 * a[0][0].max(a[1][1]).max(a[2][2]);
-    let mut l = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..=i {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if !(s > tol) {
-                    return None;
-                }
-                l[i][i] = libm::sqrtf(s);
-            } else {
-                l[i][j] = s / l[j][j];
-            }
-        }
-    }
-    let mut y = [0.0f32; 3];
-    for i in 0..3 {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    let mut x = [0.0f32; 3];
-    for i in (0..3).rev() {
-        let mut s = y[i];
-        for k in i + 1..3 {
-            s -= l[k][i] * x[k];
-        }
-        x[i] = s / l[i][i];
-    }
-    if x.iter().all(|v| v.is_finite()) {
-        Some(x)
-    } else {
-        None
-    }
+    crate::linalg::solve_spd(&a, &b, tol)
 }
 
 /// Fits `f` and `g` for every photodiode. The result has no geometry and empty provenance; set

@@ -20,6 +20,7 @@ pub mod config;
 pub mod ekf;
 pub mod estimator;
 pub mod full;
+pub mod linalg;
 pub mod measurement;
 pub mod model;
 pub mod paper;

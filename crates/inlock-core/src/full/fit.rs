@@ -540,43 +540,6 @@ fn accumulate(
     pass
 }
 
-fn chol_solve(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
-    let mut l = [[0.0f64; NP]; NP];
-    for i in 0..NP {
-        for j in 0..=i {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if !(s > 0.0) {
-                    return None;
-                }
-                l[i][i] = libm::sqrt(s);
-            } else {
-                l[i][j] = s / l[j][j];
-            }
-        }
-    }
-    let mut y = [0.0f64; NP];
-    for i in 0..NP {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    let mut x = [0.0f64; NP];
-    for i in (0..NP).rev() {
-        let mut s = y[i];
-        for k in (i + 1)..NP {
-            s -= l[k][i] * x[k];
-        }
-        x[i] = s / l[i][i];
-    }
-    Some(x)
-}
-
 /// One Levenberg–Marquardt pass to convergence. Returns the iterations run.
 fn lm(
     v: &mut [f64; NP],
@@ -614,7 +577,7 @@ fn lm(
         if any_singular {
             return Err(ModelFitError::Singular);
         }
-        let Some(step) = chol_solve(&aa, &bb) else {
+        let Some(step) = crate::linalg::solve_spd(&aa, &bb, 0.0) else {
             return Err(ModelFitError::Singular);
         };
         let mut trial = *v;

@@ -1,7 +1,8 @@
 //! `cargo xtask mcu-bench`: the estimator on a Cortex-M4 under QEMU (mps2-an386, `-icount
 //! shift=0`), instructions per optical step, flash and RAM of the Teensy image, and bit-identity
 //! with the host. The harness is `firmware/qemu-bench` (same target and release profile as the
-//! Teensy firmware); the host side is `tools/inlock-mcu-bench`.
+//! Teensy firmware; one binary per mode: `inlock-qemu-bench` paper, `inlock-qemu-bench-full`
+//! full); the host side is `tools/inlock-mcu-bench`.
 
 use crate::flash::{Image, build_release};
 use crate::test::Step;
@@ -17,6 +18,13 @@ pub struct McuBenchArgs {
     /// Replay this many seconds of inputs synthesised from the paper model instead.
     #[arg(long, value_name = "SECONDS", conflicts_with = "recording")]
     pub synthetic: Option<f64>,
+    /// Estimator: `paper` (what the Teensy links) or `full` (issue 8's FullEstimator).
+    #[arg(long, default_value = "paper", value_parser = ["paper", "full"])]
+    pub mode: String,
+    /// Calibration TOML instead of the recording's (full mode uses its `model` table; without
+    /// one the nominal model of the configured geometry, reported as such).
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -27,17 +35,28 @@ pub struct McuBenchArgs {
 pub const INSTRUCTIONS_PER_STEP_BUDGET: u32 = 50_000;
 /// Goal for the Teensy image's flash use, bytes.
 pub const FLASH_BUDGET_BYTES: u32 = 64 * 1024;
+/// Goal for one 30 ms frame of full mode with its IMU samples (issue 8), instructions. Asserted
+/// by `cargo xtask test` only once the demo meets it; until then the step reports the figure.
+pub const FULL_INSTRUCTIONS_PER_STEP_GOAL: u32 = 100_000;
 
-fn harness_elf() -> PathBuf {
-    root().join("firmware/target/thumbv7em-none-eabi/release/inlock-qemu-bench")
+fn harness_elf(mode: &str) -> PathBuf {
+    let name = if mode == "full" {
+        "inlock-qemu-bench-full"
+    } else {
+        "inlock-qemu-bench"
+    };
+    root()
+        .join("firmware/target/thumbv7em-none-eabi/release")
+        .join(name)
 }
 
 fn default_recording() -> PathBuf {
     root().join("data/recordings/demo.mcap")
 }
 
-/// Builds both firmware binaries and runs the host tool with `extra` arguments.
-fn bench(source: &[String], json: bool, extra: &[String]) -> Result<()> {
+/// Builds the firmware image and the harness and runs the host tool in `mode` with `extra`
+/// arguments.
+fn bench(source: &[String], mode: &str, json: bool, extra: &[String]) -> Result<()> {
     // Separate invocations: cortex-m-rt's features must not be unified between the two bins.
     let elf = build_release()?;
     sh(firmware_cargo().args(["build", "--release", "-p", "inlock-qemu-bench"]))?;
@@ -46,7 +65,8 @@ fn bench(source: &[String], json: bool, extra: &[String]) -> Result<()> {
     let mut cmd = cargo();
     cmd.args(["run", "--quiet", "-p", "inlock-mcu-bench", "--"]);
     cmd.args(source);
-    cmd.arg("--harness").arg(harness_elf());
+    cmd.args(["--mode", mode]);
+    cmd.arg("--harness").arg(harness_elf(mode));
     cmd.args(["--flash-bytes", &image.flash_bytes().to_string()]);
     cmd.args(["--ram-bytes", &image.ram_bytes.to_string()]);
     if json {
@@ -65,11 +85,35 @@ fn source_args(recording: Option<&PathBuf>, synthetic: Option<f64>) -> Vec<Strin
 }
 
 pub fn run(args: &McuBenchArgs) -> Result<()> {
+    let mut extra = Vec::new();
+    if args.mode == "full" {
+        extra.push("--goal-insns-per-step".to_string());
+        extra.push(FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string());
+    }
+    if let Some(c) = &args.calibration {
+        extra.push("--calibration".to_string());
+        extra.push(c.display().to_string());
+    }
     bench(
         &source_args(args.recording.as_ref(), args.synthetic),
+        &args.mode,
         args.json,
-        &[],
+        &extra,
     )
+}
+
+/// The demo recording when it exists; otherwise 20 s synthesised from the model.
+fn test_source() -> Vec<String> {
+    let rec = default_recording();
+    if rec.is_file() {
+        source_args(Some(&rec), None)
+    } else {
+        eprintln!(
+            "{} not found: using 20 s of synthetic inputs",
+            rec.display()
+        );
+        source_args(None, Some(20.0))
+    }
 }
 
 /// Checks this subcommand contributes to `cargo xtask test`.
@@ -81,21 +125,22 @@ pub fn test_steps() -> Vec<Step> {
         FLASH_BUDGET_BYTES.to_string(),
     ];
     // The tool's own unit tests run in the `test inlock-mcu-bench` member step.
-    vec![Step::external(
-        "mcu-bench: QEMU Cortex-M4 vs host, bit-identical, budgets",
-        move |_| {
-            let rec = default_recording();
-            // The demo recording when it exists; otherwise 20 s synthesised from the model.
-            let source = if rec.is_file() {
-                source_args(Some(&rec), None)
-            } else {
-                eprintln!(
-                    "{} not found: using 20 s of synthetic inputs",
-                    rec.display()
-                );
-                source_args(None, Some(20.0))
-            };
-            bench(&source, false, &budget)
-        },
-    )]
+    vec![
+        Step::external(
+            "mcu-bench: QEMU Cortex-M4 vs host, bit-identical, budgets",
+            move |_| bench(&test_source(), "paper", false, &budget),
+        ),
+        // Full mode: bit-identity is asserted; the cost is reported against the 100,000 goal,
+        // which is not asserted while the demo does not meet it (see README).
+        Step::external(
+            "mcu-bench full mode: QEMU Cortex-M4 vs host, bit-identical (cost reported)",
+            move |_| {
+                let goal = [
+                    "--goal-insns-per-step".to_string(),
+                    FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string(),
+                ];
+                bench(&test_source(), "full", false, &goal)
+            },
+        ),
+    ]
 }

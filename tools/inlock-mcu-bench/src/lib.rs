@@ -13,7 +13,8 @@
 //! like SSE on x86_64.
 
 use anyhow::{Context, Result, bail, ensure};
-use inlock_core::{Calibration, Config, Estimate, Estimator, Health, Input};
+use inlock_core::full::{ModelCalibration, ModelParams};
+use inlock_core::{Calibration, Config, Estimate, Estimator, Health, Input, MAX_LEDS, Mode};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -236,10 +237,63 @@ pub fn run_qemu(qemu: &Path, harness: &Path, dir: &Path, timeout: Duration) -> R
     Ok(text)
 }
 
-/// The estimates of `inputs` computed on this machine.
-pub fn host_estimates(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Vec<Estimate> {
-    let mut est = Estimator::new(cfg, cal);
-    inputs.iter().filter_map(|i| est.push(i)).collect()
+/// The estimates of `inputs` computed on this machine, by the estimator of `cfg.mode` (an error
+/// when the calibration lacks what that mode needs, never a silent fallback to another mode).
+pub fn host_estimates(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Result<Vec<Estimate>> {
+    let mut est = Estimator::try_new(cfg, cal).context("host estimator")?;
+    Ok(inputs.iter().filter_map(|i| est.push(i)).collect())
+}
+
+/// Where full mode's physical-model calibration came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelSource {
+    /// The calibration's fitted `model` table.
+    Fitted,
+    /// No `model` table: `ModelCalibration::nominal(ModelParams::from_geometry(beacon, receiver))`.
+    Nominal,
+}
+
+/// The measurement time of each LED relative to its frame's timestamp, s, from one frame's slot
+/// ends (time multiplexing: the middle of each LED's slot; zeros under frequency division), as
+/// the twin's comparison sets `FullConfig::led_time_offset_s`.
+pub fn led_time_offsets(t_us: u64, slot_end_us: [u64; MAX_LEDS], led_count: u8) -> [f32; MAX_LEDS] {
+    let n = usize::from(led_count).clamp(1, MAX_LEDS);
+    let slot_us = if n >= 2 && slot_end_us[n - 1] > slot_end_us[0] {
+        (slot_end_us[n - 1] - slot_end_us[0]) as f64 / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mut out = [0.0f32; MAX_LEDS];
+    for (i, o) in out.iter_mut().enumerate().take(n) {
+        if slot_us > 0.0 {
+            *o = ((slot_end_us[i] as f64 - slot_us / 2.0) - t_us as f64) as f32 * 1e-6;
+        }
+    }
+    out
+}
+
+/// The configuration and calibration full mode runs with: `cfg` with `mode = Full` and the given
+/// LED measurement-time offsets (the rest of its `full` table as it is), and `cal` with its
+/// fitted `model`, or the nominal model of the configured geometry when it has none.
+pub fn full_mode_setup(
+    cfg: &Config,
+    cal: &Calibration,
+    led_time_offset_s: [f32; MAX_LEDS],
+) -> (Config, Calibration, ModelSource) {
+    let mut cfg = cfg.clone();
+    cfg.mode = Mode::Full;
+    cfg.full.led_time_offset_s = led_time_offset_s;
+    let mut cal = cal.clone();
+    let source = if cal.model.is_some() {
+        ModelSource::Fitted
+    } else {
+        cal.model = Some(ModelCalibration::nominal(ModelParams::from_geometry(
+            &cfg.beacon,
+            &cfg.receiver,
+        )));
+        ModelSource::Nominal
+    };
+    (cfg, cal, source)
 }
 
 /// The first difference between the two runs, if any (bits of every float, health, time).
@@ -272,6 +326,17 @@ pub fn compare(host: &[Estimate], mcu: &[Estimate]) -> Option<String> {
     None
 }
 
+/// Steady-state steps: the estimate and the previous one are both initialised, so the step
+/// is one of tracking (prediction and updates), not an (re-)acquisition by a multi-start solve.
+pub fn tracking_steps(run: &McuRun) -> Vec<bool> {
+    let init = |s: &McuStep| s.estimate.health.contains(Health::INITIALISED);
+    let mut out = vec![false; run.steps.len()];
+    for (o, w) in out.iter_mut().skip(1).zip(run.steps.windows(2)) {
+        *o = init(&w[0]) && init(&w[1]);
+    }
+    out
+}
+
 /// The figures a run gives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Figures {
@@ -285,47 +350,71 @@ pub struct Figures {
     pub per_step_max: f64,
     /// Mean instructions of `push_optical` alone.
     pub optical_mean: f64,
+    /// Largest `push_optical`.
+    pub optical_max: f64,
     /// Mean instructions of one `push_imu`.
     pub imu_mean: f64,
+    /// Mean instructions of the `push_imu` calls of one step (all its IMU samples).
+    pub imu_per_step_mean: f64,
+    /// Largest such sum.
+    pub imu_per_step_max: f64,
 }
 
 impl Figures {
-    /// Instructions from ticks, less the measurement overhead (one per timed call).
+    /// Instructions from ticks, less the measurement overhead (one per timed call), over every
+    /// step.
     pub fn from_run(run: &McuRun) -> Result<Figures> {
+        Figures::from_steps(run, &vec![true; run.steps.len()])
+    }
+
+    /// The same over the steps `keep` marks (one flag per step).
+    pub fn from_steps(run: &McuRun, keep: &[bool]) -> Result<Figures> {
+        ensure!(keep.len() == run.steps.len(), "one flag per step");
+        let steps: Vec<McuStep> = run
+            .steps
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .map(|(s, _)| *s)
+            .collect();
+        let run = &McuRun {
+            steps,
+            ..run.clone()
+        };
         ensure!(!run.steps.is_empty(), "no optical step was measured");
         let k = f64::from(run.cal_insns)
             / f64::from(run.cal_ticks.saturating_sub(run.overhead_ticks).max(1));
         let oh = f64::from(run.overhead_ticks);
         let insns =
             |ticks: u32, calls: u32| (f64::from(ticks) - oh * f64::from(calls)).max(0.0) * k;
-        let per_step: Vec<f64> = run
+        let optical: Vec<f64> = run
             .steps
             .iter()
-            .map(|s| insns(s.optical_ticks, 1) + insns(s.imu_ticks, s.imu_samples))
+            .map(|s| insns(s.optical_ticks, 1))
             .collect();
-        let n = per_step.len() as f64;
-        let imu_calls: u32 = run.steps.iter().map(|s| s.imu_samples).sum();
-        let imu_total: f64 = run
+        let imu: Vec<f64> = run
             .steps
             .iter()
             .map(|s| insns(s.imu_ticks, s.imu_samples))
-            .sum();
+            .collect();
+        let per_step: Vec<f64> = optical.iter().zip(&imu).map(|(o, i)| o + i).collect();
+        let n = per_step.len() as f64;
+        let imu_calls: u32 = run.steps.iter().map(|s| s.imu_samples).sum();
+        let imu_total: f64 = imu.iter().sum();
         Ok(Figures {
             insns_per_tick: k,
             steps: per_step.len(),
             per_step_mean: per_step.iter().sum::<f64>() / n,
             per_step_max: per_step.iter().copied().fold(0.0, f64::max),
-            optical_mean: run
-                .steps
-                .iter()
-                .map(|s| insns(s.optical_ticks, 1))
-                .sum::<f64>()
-                / n,
+            optical_mean: optical.iter().sum::<f64>() / n,
+            optical_max: optical.iter().copied().fold(0.0, f64::max),
             imu_mean: if imu_calls == 0 {
                 0.0
             } else {
                 imu_total / f64::from(imu_calls)
             },
+            imu_per_step_mean: imu_total / n,
+            imu_per_step_max: imu.iter().copied().fold(0.0, f64::max),
         })
     }
 }
@@ -426,6 +515,56 @@ mod tests {
         assert!((fig.per_step_max - 1300.0 * fig.insns_per_tick).abs() < 1e-6);
         assert!((fig.per_step_mean - 900.0 * fig.insns_per_tick).abs() < 1e-6);
         assert!((fig.imu_mean - 100.0 * fig.insns_per_tick).abs() < 1e-6);
+        // Optical: 1000 and 500 ticks; IMU per step: 300 and 0.
+        assert!((fig.optical_max - 1000.0 * fig.insns_per_tick).abs() < 1e-6);
+        assert!((fig.imu_per_step_max - 300.0 * fig.insns_per_tick).abs() < 1e-6);
+        assert!((fig.imu_per_step_mean - 150.0 * fig.insns_per_tick).abs() < 1e-6);
+        // Both estimates are initialised (health bit 0): only the second one is tracking.
+        assert_eq!(tracking_steps(&run), vec![false, true]);
+        let track = Figures::from_steps(&run, &tracking_steps(&run)).unwrap();
+        assert_eq!(track.steps, 1);
+        assert!((track.per_step_max - 500.0 * fig.insns_per_tick).abs() < 1e-6);
+        assert!(Figures::from_steps(&run, &[false, false]).is_err());
+    }
+
+    #[test]
+    fn led_time_offsets_follow_the_slots() {
+        // Two 15 ms slots ending at 15 ms and 30 ms, frame at 30 ms: slot centres at -22.5 ms
+        // and -7.5 ms.
+        let o = led_time_offsets(30_000, [15_000, 30_000, 30_000], 2);
+        assert!((o[0] + 0.0225).abs() < 1e-7 && (o[1] + 0.0075).abs() < 1e-7);
+        assert_eq!(o[2], 0.0);
+        // Frequency division: every slot ends at the frame time, no offsets.
+        assert_eq!(led_time_offsets(30_000, [30_000; 3], 3), [0.0; 3]);
+    }
+
+    #[test]
+    fn full_mode_setup_falls_back_to_the_nominal_model() {
+        let (cfg, cal) = setup();
+        assert!(cal.model.is_none());
+        let (fcfg, fcal, src) = full_mode_setup(&cfg, &cal, [-0.02, -0.01, 0.0]);
+        assert_eq!(src, ModelSource::Nominal);
+        assert_eq!(fcfg.mode, Mode::Full);
+        assert_eq!(fcfg.full.led_time_offset_s, [-0.02, -0.01, 0.0]);
+        let model = fcal.model.unwrap();
+        assert_eq!(
+            model.params,
+            ModelParams::from_geometry(&cfg.beacon, &cfg.receiver)
+        );
+        // A calibration that has a model keeps it.
+        let (_, again, src) = full_mode_setup(&fcfg, &fcal, [0.0; 3]);
+        assert_eq!(src, ModelSource::Fitted);
+        assert_eq!(again.model, fcal.model);
+        // The host runs full mode on it (no silent fallback to paper).
+        let inputs = [Input::Optical(inlock_core::OpticalFrame {
+            t_us: 30_000,
+            amplitude_v: [[0.4, 0.3, 0.0]; 3],
+            led_count: 2,
+        })];
+        assert_eq!(host_estimates(&fcfg, &fcal, &inputs).unwrap().len(), 1);
+        let mut no_model = fcal.clone();
+        no_model.model = None;
+        assert!(host_estimates(&fcfg, &no_model, &inputs).is_err());
     }
 
     #[test]
@@ -440,7 +579,7 @@ mod tests {
                 })
             })
             .collect();
-        let host = host_estimates(&cfg, &cal, &inputs);
+        let host = host_estimates(&cfg, &cal, &inputs).unwrap();
         assert_eq!(host.len(), 4);
         let mut mcu = host.clone();
         assert_eq!(compare(&host, &mcu), None);

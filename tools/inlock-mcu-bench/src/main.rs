@@ -6,10 +6,13 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use inlock_core::model::{Pose, amplitudes};
 use inlock_core::{Calibration, Config, ImuSample, Input, OpticalFrame};
+use inlock_core::{MAX_LEDS, Mode};
+use inlock_host::recording::Recording;
 use inlock_mcu_bench::{
-    Figures, INPUT_FILE, NOMINAL_INSNS_PER_TICK, compare, encode_inputs, host_estimates,
-    parse_output, run_qemu,
+    Figures, INPUT_FILE, ModelSource, NOMINAL_INSNS_PER_TICK, compare, encode_inputs,
+    full_mode_setup, host_estimates, led_time_offsets, parse_output, run_qemu, tracking_steps,
 };
+use inlock_wire::DeviceMsg;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -23,7 +26,16 @@ struct Args {
     /// Use this many seconds of inputs synthesised from the paper model instead of a recording.
     #[arg(long, value_name = "SECONDS", conflicts_with = "recording")]
     synthetic: Option<f64>,
-    /// The harness ELF (firmware/target/thumbv7em-none-eabi/release/inlock-qemu-bench).
+    /// Estimator to run: `paper` (PaperEstimator, what the Teensy links) or `full`
+    /// (FullEstimator, issue 8).
+    #[arg(long, value_enum, default_value_t = BenchMode::Paper)]
+    mode: BenchMode,
+    /// Calibration TOML to use instead of the recording's (full mode takes its `model` table;
+    /// without one it runs the nominal model of the configured geometry and says so).
+    #[arg(long, value_name = "FILE")]
+    calibration: Option<PathBuf>,
+    /// The harness ELF for the mode (firmware/target/thumbv7em-none-eabi/release/
+    /// inlock-qemu-bench for paper, inlock-qemu-bench-full for full).
     #[arg(long)]
     harness: PathBuf,
     /// qemu-system-arm to run.
@@ -35,9 +47,14 @@ struct Args {
     /// Static RAM used by the Teensy image, bytes.
     #[arg(long)]
     ram_bytes: Option<u64>,
-    /// Fail when the largest optical step (with its IMU samples) exceeds this many instructions.
+    /// Fail when the largest optical step (with its IMU samples) exceeds this many instructions
+    /// (paper: over all steps; full: over the tracking steps, not the multi-start acquisitions).
     #[arg(long)]
     max_insns_per_step: Option<f64>,
+    /// Report the largest step against this goal (met, or the gap), without failing (same steps
+    /// as `--max-insns-per-step`).
+    #[arg(long)]
+    goal_insns_per_step: Option<f64>,
     /// Fail when the flash use exceeds this many bytes.
     #[arg(long)]
     max_flash_bytes: Option<u64>,
@@ -50,6 +67,15 @@ struct Args {
     /// Run QEMU in this directory and keep the harness's input and output files there.
     #[arg(long, value_name = "DIR")]
     keep: Option<PathBuf>,
+}
+
+/// Which estimator the harness runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BenchMode {
+    /// The paper's estimator.
+    Paper,
+    /// The beyond-paper estimator.
+    Full,
 }
 
 /// `seconds` of a level receiver driving a 0.5 m circle around (0, 0.9) m at 0.2 m/s: IMU at
@@ -84,31 +110,91 @@ fn synthetic(cfg: &Config, seconds: f64) -> Vec<Input> {
     inputs
 }
 
-fn load(args: &Args) -> Result<(String, Config, Calibration, Vec<Input>)> {
+/// What a run replays: source name, configuration, calibration, inputs and the LED
+/// measurement-time offsets within a frame (s; zeros for synthetic frames).
+struct Loaded {
+    source: String,
+    cfg: Config,
+    cal: Calibration,
+    inputs: Vec<Input>,
+    led_time_offset_s: [f32; MAX_LEDS],
+}
+
+fn load(args: &Args) -> Result<Loaded> {
     if let Some(seconds) = args.synthetic {
         let cfg = Config::paper_default();
         let cal = Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0)
             .context("model calibration for the paper defaults")?;
         let inputs = synthetic(&cfg, seconds);
-        return Ok((format!("synthetic {seconds} s"), cfg, cal, inputs));
+        return Ok(Loaded {
+            source: format!("synthetic {seconds} s"),
+            cfg,
+            cal,
+            inputs,
+            led_time_offset_s: [0.0; MAX_LEDS],
+        });
     }
     let Some(path) = &args.recording else {
         bail!("give a recording (REC.mcap) or --synthetic SECONDS");
     };
-    let rec = inlock_host::recording::Recording::open(path)
-        .with_context(|| format!("opening {}", path.display()))?;
+    let rec = Recording::open(path).with_context(|| format!("opening {}", path.display()))?;
     let meta = rec.meta();
     let origin = format!("{} (metadata config_toml)", path.display());
     let cfg = Config::from_toml_str(&meta.config_toml, &origin).with_context(|| origin.clone())?;
     let origin = format!("{} (metadata calibration_toml)", path.display());
     let cal = Calibration::from_toml_str(&meta.calibration_toml, &origin)
         .with_context(|| origin.clone())?;
-    Ok((path.display().to_string(), cfg, cal, rec.inputs()))
+    // The slot timing of the first optical frame (the schedule does not change in a run).
+    let led_time_offset_s = rec
+        .frames()
+        .iter()
+        .find_map(|f| match &f.frame.msg {
+            DeviceMsg::Optical(o) => Some(led_time_offsets(o.t_us, o.slot_end_us, o.led_count)),
+            _ => None,
+        })
+        .unwrap_or([0.0; MAX_LEDS]);
+    Ok(Loaded {
+        source: path.display().to_string(),
+        cfg,
+        cal,
+        inputs: rec.inputs(),
+        led_time_offset_s,
+    })
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    let (source, cfg, cal, inputs) = load(&args)?;
+    let Loaded {
+        source,
+        cfg,
+        cal,
+        inputs,
+        led_time_offset_s,
+    } = load(&args)?;
+    let (cal, cal_source) = match &args.calibration {
+        Some(p) => (
+            Calibration::load(p).with_context(|| format!("calibration {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (cal, format!("{source} (metadata calibration_toml)")),
+    };
+    let (cfg, cal, model) = match args.mode {
+        BenchMode::Paper => {
+            let mut cfg = cfg;
+            cfg.mode = Mode::Paper;
+            (cfg, cal, None)
+        }
+        BenchMode::Full => {
+            let (cfg, cal, src) = full_mode_setup(&cfg, &cal, led_time_offset_s);
+            let what = match src {
+                ModelSource::Fitted => format!("fitted, from {cal_source}"),
+                ModelSource::Nominal => format!(
+                    "NOMINAL (no model table in {cal_source}): ModelCalibration::nominal(ModelParams::from_geometry(beacon, receiver))"
+                ),
+            };
+            (cfg, cal, Some((src, what)))
+        }
+    };
     let optical = inputs
         .iter()
         .filter(|i| matches!(i, Input::Optical(_)))
@@ -142,6 +228,15 @@ fn main() -> Result<()> {
     )?;
     let run = parse_output(&text)?;
     let fig = Figures::from_run(&run)?;
+    let tracking = tracking_steps(&run);
+    let acquisitions = tracking.iter().filter(|t| !**t).count();
+    let track = Figures::from_steps(&run, &tracking).ok();
+    // Paper mode's budget covers every step (its initialisation is closed-form); full mode's
+    // goal covers the tracking steps, its multi-start (re-)acquisition is reported apart.
+    let (checked, what) = match (args.mode, &track) {
+        (BenchMode::Full, Some(t)) => (*t, "the tracking steps"),
+        _ => (fig, "all steps"),
+    };
     // The tick → instruction ratio is a property of QEMU's icount, checked on every run.
     if (fig.insns_per_tick - NOMINAL_INSNS_PER_TICK).abs() > 0.01 * NOMINAL_INSNS_PER_TICK {
         bail!(
@@ -150,7 +245,7 @@ fn main() -> Result<()> {
             fig.insns_per_tick
         );
     }
-    let host = host_estimates(&cfg, &cal, &inputs);
+    let host = host_estimates(&cfg, &cal, &inputs)?;
     let mcu: Vec<_> = run.steps.iter().map(|s| s.estimate).collect();
     let mismatch = compare(&host, &mcu);
     let bit_identical = mismatch.is_none();
@@ -158,22 +253,59 @@ fn main() -> Result<()> {
     if args.json {
         let obj = serde_json::json!({
             "source": source,
+            "mode": match args.mode { BenchMode::Paper => "paper", BenchMode::Full => "full" },
+            "calibration": cal_source,
+            "model_calibration": model.as_ref().map(|(s, _)| match s {
+                ModelSource::Fitted => "fitted",
+                ModelSource::Nominal => "nominal",
+            }),
+            "led_count": cfg.beacon.led_count(),
+            "led_time_offset_s": cfg.full.led_time_offset_s,
             "optical_steps": fig.steps,
             "instructions_per_step_mean": fig.per_step_mean.round(),
             "instructions_per_step_max": fig.per_step_max.round(),
             "instructions_optical_mean": fig.optical_mean.round(),
+            "instructions_optical_max": fig.optical_max.round(),
             "instructions_imu_mean": fig.imu_mean.round(),
+            "instructions_imu_per_step_mean": fig.imu_per_step_mean.round(),
+            "instructions_imu_per_step_max": fig.imu_per_step_max.round(),
             "instructions_per_tick": fig.insns_per_tick,
             "flash_bytes": args.flash_bytes,
             "ram_bytes": args.ram_bytes,
             "stack_peak_bytes": run.stack_peak_bytes,
             "bit_identical": bit_identical,
+            "goal_instructions_per_step": args.goal_insns_per_step,
+            "acquisition_steps": acquisitions,
+            "tracking": track.map(|t| serde_json::json!({
+                "steps": t.steps,
+                "instructions_per_step_mean": t.per_step_mean.round(),
+                "instructions_per_step_max": t.per_step_max.round(),
+                "instructions_optical_mean": t.optical_mean.round(),
+                "instructions_optical_max": t.optical_max.round(),
+                "instructions_imu_per_step_mean": t.imu_per_step_mean.round(),
+                "instructions_imu_per_step_max": t.imu_per_step_max.round(),
+            })),
         });
         println!("{obj}");
     } else {
         let at72 = |insns: f64| insns / 72e6 * 1e3; // ms at 72 MHz, one instruction per cycle
         println!("source                         {source}");
-        println!("optical steps                  {}", fig.steps);
+        match &model {
+            None => println!("mode                           paper"),
+            Some((_, what)) => {
+                println!(
+                    "mode                           full ({} LEDs, LED time offsets {:?} s)",
+                    cfg.beacon.led_count(),
+                    cfg.full.led_time_offset_s
+                );
+                println!("model calibration              {what}");
+            }
+        }
+        println!(
+            "optical steps                  {} ({acquisitions} not tracking: before the first \
+             estimate or (re-)acquisition)",
+            fig.steps
+        );
         println!(
             "instructions per step, mean    {:>9.0}  (≈ {:.2} ms at 72 MHz, 1 instr/cycle)",
             fig.per_step_mean,
@@ -184,8 +316,30 @@ fn main() -> Result<()> {
             fig.per_step_max,
             at72(fig.per_step_max)
         );
-        println!("  push_optical mean            {:>9.0}", fig.optical_mean);
-        println!("  push_imu mean                {:>9.0}", fig.imu_mean);
+        println!(
+            "  push_optical mean / max      {:>9.0} / {:.0}",
+            fig.optical_mean, fig.optical_max
+        );
+        println!(
+            "  push_imu per step mean / max {:>9.0} / {:.0}",
+            fig.imu_per_step_mean, fig.imu_per_step_max
+        );
+        println!("  push_imu per call mean       {:>9.0}", fig.imu_mean);
+        if let (BenchMode::Full, Some(t)) = (args.mode, &track) {
+            println!("tracking steps only            {:>9}", t.steps);
+            println!(
+                "  per step mean / max          {:>9.0} / {:.0}",
+                t.per_step_mean, t.per_step_max
+            );
+            println!(
+                "  push_optical mean / max      {:>9.0} / {:.0}",
+                t.optical_mean, t.optical_max
+            );
+            println!(
+                "  push_imu per step mean / max {:>9.0} / {:.0}",
+                t.imu_per_step_mean, t.imu_per_step_max
+            );
+        }
         if let Some(b) = args.flash_bytes {
             println!(
                 "flash (Teensy image)           {b:>9} bytes ({:.1} KiB)",
@@ -200,16 +354,32 @@ fn main() -> Result<()> {
             run.stack_peak_bytes
         );
         println!("bit-identical to the host      {bit_identical}");
+        if let Some(goal) = args.goal_insns_per_step {
+            if checked.per_step_max <= goal {
+                println!(
+                    "goal {goal:.0} per step          met by {what} (max {:.0})",
+                    checked.per_step_max
+                );
+            } else {
+                println!(
+                    "goal {goal:.0} per step          NOT MET by {what}: max {:.0} ({:+.0}), mean {:.0} ({:+.0})",
+                    checked.per_step_max,
+                    checked.per_step_max - goal,
+                    checked.per_step_mean,
+                    checked.per_step_mean - goal
+                );
+            }
+        }
     }
     if let Some(m) = mismatch {
         bail!("the MCU's estimates differ from the host's: {m}");
     }
     if let Some(max) = args.max_insns_per_step
-        && fig.per_step_max > max
+        && checked.per_step_max > max
     {
         bail!(
-            "largest optical step takes {:.0} instructions, over the budget of {max:.0}",
-            fig.per_step_max
+            "largest optical step ({what}) takes {:.0} instructions, over the budget of {max:.0}",
+            checked.per_step_max
         );
     }
     if let (Some(max), Some(b)) = (args.max_flash_bytes, args.flash_bytes)

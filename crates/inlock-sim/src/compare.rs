@@ -287,15 +287,18 @@ pub fn calibrate_both(cal_sc: &Scenario, seed: u64) -> Result<Calibration> {
     .map_err(|e| anyhow::anyhow!("paper calibration: {e}"))?;
     let init = ModelParams::from_geometry(&g.beacon, &g.receiver);
     let opt = ModelFitOptions {
-        // Demodulator offsets are redrawn every run: fitting them would not carry over.
-        fit_offsets: false,
+        // Demodulator offsets are redrawn every run: they are fitted (so that the calibration
+        // run's own offsets do not bend the gains and widths) but not carried over.
+        fit_offsets: true,
         // The twin's beacon gain drifts (optics.gain_drift_std): profile it out per frame.
         profile_common_gain: true,
         saturation_v: (cal_sc.optics.adc_full_scale_v - 0.01) as f32,
         ..ModelFitOptions::default()
     };
     let samples = model_samples(&out, &reference, 2);
-    let model = fit_model(&samples, &init, &opt).map_err(|e| anyhow::anyhow!("model fit: {e}"))?;
+    let mut model =
+        fit_model(&samples, &init, &opt).map_err(|e| anyhow::anyhow!("model fit: {e}"))?;
+    model.params.offset_v = [[0.0; MAX_LEDS]; inlock_core::PD_COUNT];
     cal.model = Some(model);
     Ok(cal)
 }

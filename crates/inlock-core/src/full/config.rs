@@ -31,6 +31,10 @@ pub struct FullConfig {
     /// Uncalibrated additive offset of each amplitude (demodulator offset that changes between
     /// runs), standard deviation in V; adds `(offset / V)²` to the variance of `ln V`.
     pub offset_uncertainty_v: f32,
+    /// Time constant of the loop tracking each photodiode's additive offset, s; 0 = off.
+    pub offset_tau_s: f32,
+    /// Largest offset the loop may track, V.
+    pub offset_limit_v: f32,
     /// Random walk of the horizontal position (model error), m/√s.
     pub position_noise_m: f32,
     /// Random walk of the height (floor unevenness, ramps beyond the tilt model), m/√s.
@@ -48,6 +52,9 @@ pub struct FullConfig {
     /// Use the tilt filter's roll and pitch in the measurement model (`false`: assume the
     /// receiver level, for floors flatter than the accelerometer's bias).
     pub use_imu_tilt: bool,
+    /// Time constant of the accelerometer-bias estimate (the slow body-frame mean of the tilt),
+    /// s; 0 = no bias removal.
+    pub accel_bias_tau_s: f32,
     /// Tilt filter proportional gain, rad/s per unit error.
     pub tilt_kp: f32,
     /// Tilt filter integral (gyro bias) gain, rad/s² per unit error.
@@ -83,6 +90,8 @@ impl Default for FullConfig {
             gain_drift_std: 0.06,
             gain_drift_tau_s: 5.0,
             offset_uncertainty_v: 0.002,
+            offset_tau_s: 10.0,
+            offset_limit_v: 0.02,
             position_noise_m: 0.002,
             height_noise_m: 0.002,
             yaw_noise_rad: 0.003,
@@ -90,6 +99,7 @@ impl Default for FullConfig {
             model_noise_ln: 0.003,
             noise_scale: 1.0,
             use_imu_tilt: true,
+            accel_bias_tau_s: 30.0,
             tilt_kp: 1.0,
             tilt_ki: 0.02,
             accel_gate_m_s2: 1.0,

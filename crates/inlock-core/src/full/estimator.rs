@@ -7,7 +7,7 @@ use super::config::{FullConfig, ModelCalibration};
 use super::ekf::{Ekf, GEntry, IC, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
-use super::tilt::TiltFilter;
+use super::tilt::{TiltFilter, tilt_quaternion};
 use crate::types::{Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
 
 /// Counters of what the estimator did (for evaluation and the health display).
@@ -53,11 +53,23 @@ pub struct FullEstimator {
     yaw_bias_rad_s: f32,
     /// Time since the previous optical update, s.
     last_dt_s: f32,
+    /// Body-frame mean of the tilt filter's horizontal up components (accelerometer bias / g).
+    up_bias: [f32; 2],
+    /// Tracked additive offset of each photodiode on top of the calibrated ones, V.
+    offset_v: [f32; PD_COUNT],
+    /// Time the bias estimate has averaged over, s.
+    up_bias_s: f32,
+    /// Bias-corrected yaw rate over the last prediction interval, rad/s.
+    frame_rate_rad_s: f32,
     /// Tilt of the current frame (quaternion and rotation), computed once per frame.
     frame_tilt_q: [f32; 4],
     frame_tilt_r: [[f32; 3]; 3],
     stats: FullStats,
 }
+
+/// Per channel `[pd][led]` of an applied update: the log residual at the prior and its Jacobian
+/// row over `x, y, z, yaw`.
+type Residuals = [[Option<(f32, [f32; 4])>; MAX_LEDS]; PD_COUNT];
 
 const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
 
@@ -84,6 +96,10 @@ impl FullEstimator {
             cs: [1.0, 0.0],
             yaw_bias_rad_s: 0.0,
             last_dt_s: 0.0,
+            frame_rate_rad_s: 0.0,
+            up_bias: [0.0; 2],
+            offset_v: [0.0; PD_COUNT],
+            up_bias_s: 0.0,
             frame_tilt_q: [1.0, 0.0, 0.0, 0.0],
             frame_tilt_r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             last: Estimate {
@@ -183,6 +199,40 @@ impl FullEstimator {
         [self.ekf.x[IV] - rate * o[1], rate * o[0]]
     }
 
+    /// The tilt filter's attitude with the accelerometer bias removed.
+    ///
+    /// A bias `b` tilts the measured gravity by `b / g` (0.39 m/s² is 2.3°, ten times the floor's
+    /// slopes) and is fixed in the body frame, while the floor's slopes seen from the body turn
+    /// with the heading and average out as the robot drives around. So the slow body-frame mean
+    /// of the horizontal up components (time constant `accel_bias_tau_s`, started from the first
+    /// first as a running mean) is taken as the bias and removed.
+    fn level_tilt(&mut self, dt: f32) -> [f32; 4] {
+        let u = self.tilt.up_body();
+        if !self.tilt.initialised() || !(self.cfg.accel_bias_tau_s > 0.0) {
+            return self.tilt.tilt_quaternion();
+        }
+        // The filter starts from one accelerometer sample and converges with time constant
+        // 1 / tilt_kp; its first seconds are not averaged. Then a running mean for the first `tau`
+        // seconds, then an exponential one.
+        self.up_bias_s += dt;
+        let settle = 5.0 / self.cfg.tilt_kp.max(0.1);
+        if self.up_bias_s > settle {
+            let n = (self.up_bias_s - settle).min(self.cfg.accel_bias_tau_s);
+            let a = (dt / n).min(1.0);
+            let b = &mut self.up_bias;
+            b[0] += a * (u[0] - b[0]);
+            b[1] += a * (u[1] - b[1]);
+        }
+        let b = self.up_bias;
+        let c = [u[0] - b[0], u[1] - b[1], u[2]];
+        let n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+        if !(n2 > 0.25) {
+            return self.tilt.tilt_quaternion();
+        }
+        let k = 1.0 / libm::sqrtf(n2);
+        tilt_quaternion([c[0] * k, c[1] * k, c[2] * k])
+    }
+
     fn tilt_rotation(&self) -> [[f32; 3]; 3] {
         self.frame_tilt_r
     }
@@ -207,7 +257,7 @@ impl FullEstimator {
                     self.stats.channels_saturated += 1;
                     continue;
                 }
-                let vc = v - self.pre.offset_v[j][i];
+                let vc = v - self.pre.offset_v[j][i] - self.offset_v[j];
                 if !(vc > self.cfg.min_amplitude_v) {
                     health.insert(Health::REJECT_NON_POSITIVE);
                     self.stats.channels_dark += 1;
@@ -281,6 +331,7 @@ impl FullEstimator {
         } else {
             0.0
         };
+        self.frame_rate_rad_s = rate;
         let o = self.cfg.mount_offset_m;
         let (vx, vy) = (x[IV] - rate * o[1], rate * o[0]);
         let w = [
@@ -358,15 +409,22 @@ impl FullEstimator {
             r[1][0] * vb[0] + r[1][1] * vb[1],
             r[2][0] * vb[0] + r[2][1] * vb[1],
         ];
+        // Each LED at its own measurement time: moved by the world velocity and turned by the
+        // yaw rate over its offset (at 2 rad/s a 15 ms slot is 0.03 rad, 6 mm at PD C).
         let mut shift = [[0.0f32; 3]; MAX_LEDS];
-        for (sh, dt) in shift.iter_mut().zip(self.cfg.led_time_offset_s.iter()) {
-            if *dt != 0.0 {
-                *sh = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
+        let mut rot = [r; MAX_LEDS];
+        for i in 0..self.pre.n_leds {
+            let dt = self.cfg.led_time_offset_s[i];
+            if dt != 0.0 {
+                shift[i] = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
+                let [ci, si] = rotate_cs(self.cs, self.frame_rate_rad_s * dt);
+                rot[i] = compose(ci, si, &tilt);
             }
         }
         let mut ch = [[None; MAX_LEDS]; PD_COUNT];
-        eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &r, &shift, &mut ch);
+        eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &rot, &shift, &mut ch);
         let (mut used, mut gated) = (0u32, 0u32);
+        let mut resid0: Residuals = [[None; MAX_LEDS]; PD_COUNT];
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
                 let var = m.var[j][i];
@@ -383,11 +441,13 @@ impl FullEstimator {
                     wrap(x[IPSI] - x0[IPSI]),
                 ];
                 // The common log gain enters with unit weight: its current value, not a change.
-                let nu = cj.residual(m.v[j][i])
-                    - x[IC]
-                    - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
+                let r0 = cj.residual(m.v[j][i]);
+                let nu = r0 - x[IC] - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
                 match self.ekf.update_ln(nu, &h, var, self.cfg.gate_nis) {
-                    Update::Used => used += 1,
+                    Update::Used => {
+                        used += 1;
+                        resid0[j][i] = Some((r0, h));
+                    }
                     Update::Gated => {
                         gated += 1;
                         health.insert(Health::REJECT_GATE);
@@ -396,6 +456,7 @@ impl FullEstimator {
                 }
             }
         }
+        self.track_offsets(m, &resid0, &x0);
         let dpsi = wrap(self.ekf.x[IPSI] - x0[IPSI]);
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
@@ -409,6 +470,41 @@ impl FullEstimator {
         self.stats.channels_used += used;
         self.stats.channels_gated += gated;
         (used, gated)
+    }
+
+    /// Integral loop on each photodiode's additive offset (the demodulator's, redrawn every run):
+    /// the residual left after the frame's update, in volts (`v · r` for a small log residual
+    /// `r`), averaged over the photodiode's LEDs, moves the estimate by `dt / offset_tau_s` of it.
+    /// An offset reads as `o / V` in `ln V`: it changes with the amplitude as the robot moves,
+    /// which a pose error cannot mimic for long, so the loop separates the two over seconds.
+    fn track_offsets(&mut self, m: &Meas, resid0: &Residuals, x0: &[f32; N]) {
+        if !(self.cfg.offset_tau_s > 0.0) || !(self.last_dt_s > 0.0) {
+            return;
+        }
+        let x = &self.ekf.x;
+        let dx = [
+            x[IX] - x0[IX],
+            x[IY] - x0[IY],
+            x[IZ] - x0[IZ],
+            wrap(x[IPSI] - x0[IPSI]),
+        ];
+        let g = (self.last_dt_s / self.cfg.offset_tau_s).min(1.0);
+        let lim = self.cfg.offset_limit_v;
+        for (j, row) in resid0.iter().enumerate() {
+            let (mut sum, mut n) = (0.0f32, 0.0f32);
+            for (i, r) in row.iter().enumerate().take(self.pre.n_leds) {
+                if let Some((r0, h)) = r {
+                    let post =
+                        r0 - x[IC] - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
+                    sum += m.v[j][i] * post;
+                    n += 1.0;
+                }
+            }
+            if n > 0.0 {
+                let o = self.offset_v[j] + g * sum / n;
+                self.offset_v[j] = o.clamp(-lim, lim);
+            }
+        }
     }
 
     /// One optical frame: predict, update channel by channel, handle loss and recovery.
@@ -432,7 +528,7 @@ impl FullEstimator {
             self.initialised = false;
         }
         self.frame_tilt_q = if self.cfg.use_imu_tilt {
-            self.tilt.tilt_quaternion()
+            self.level_tilt(dt)
         } else {
             [1.0, 0.0, 0.0, 0.0]
         };

@@ -66,34 +66,38 @@ pub fn compose(c: f32, s: f32, t: &[[f32; 3]; 3]) -> [[f32; 3]; 3] {
     r
 }
 
-/// Evaluates every channel at `pos` with rotation `r`; `shift[i]` moves the PDs for LED i
-/// (measurement time offset times world velocity), m.
+/// Evaluates every channel at `pos`; LED i is seen with rotation `r[i]` and the PDs moved by
+/// `shift[i]`, m (with time multiplexing each LED is measured at another time, so at another
+/// heading and position; with frequency division all entries are equal and zero).
 pub fn eval_all(
     pre: &Pre,
     pos: [f32; 3],
-    r: &[[f32; 3]; 3],
+    r: &[[[f32; 3]; 3]; MAX_LEDS],
     shift: &[[f32; 3]; MAX_LEDS],
     out: &mut [[Option<ChannelJac>; MAX_LEDS]; PD_COUNT],
 ) {
-    let normal = [r[0][2], r[1][2], r[2][2]];
-    for j in 0..PD_COUNT {
-        let b = pre.pd_body_m[j];
-        let lever = [
-            r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
-            r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
-            r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
-        ];
-        for i in 0..MAX_LEDS {
-            out[j][i] = if i < pre.n_leds {
-                let pd = [
-                    pos[0] + lever[0] + shift[i][0],
-                    pos[1] + lever[1] + shift[i][1],
-                    pos[2] + lever[2] + shift[i][2],
-                ];
-                ln_amplitude_jac(&pre.leds[i], pre.ln_pd_gain[j], pd, normal, lever)
-            } else {
-                None
-            };
+    for i in 0..MAX_LEDS {
+        if i >= pre.n_leds {
+            for row in out.iter_mut() {
+                row[i] = None;
+            }
+            continue;
+        }
+        let r = &r[i];
+        let normal = [r[0][2], r[1][2], r[2][2]];
+        for j in 0..PD_COUNT {
+            let b = pre.pd_body_m[j];
+            let lever = [
+                r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
+                r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
+                r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
+            ];
+            let pd = [
+                pos[0] + lever[0] + shift[i][0],
+                pos[1] + lever[1] + shift[i][1],
+                pos[2] + lever[2] + shift[i][2],
+            ];
+            out[j][i] = ln_amplitude_jac(&pre.leds[i], pre.ln_pd_gain[j], pd, normal, lever);
         }
     }
 }
@@ -110,7 +114,13 @@ fn cost_and_normal(
     let (s, c) = libm::sincosf(p[3]);
     let r = compose(c, s, tilt);
     let mut ch = [[None; MAX_LEDS]; PD_COUNT];
-    eval_all(pre, [p[0], p[1], p[2]], &r, &[[0.0; 3]; MAX_LEDS], &mut ch);
+    eval_all(
+        pre,
+        [p[0], p[1], p[2]],
+        &[r; MAX_LEDS],
+        &[[0.0; 3]; MAX_LEDS],
+        &mut ch,
+    );
     let mut cost = 0.0f32;
     let mut n = 0u32;
     if want_normal {

@@ -1,0 +1,126 @@
+//! Error structure of full mode on one cell: mean and standard deviation of the along-track,
+//! cross-track, height and heading errors (bias versus noise), pooled over seeds.
+//!
+//! `cargo run --release -p inlock-sim --example full_diag -- 2.0 0.5 4 [KEY=VALUE ...]`
+//! (height m, speed m/s, seeds, scenario overrides; `full.KEY=VALUE` sets a full-mode option).
+
+use anyhow::Result;
+use inlock_core::config::{Config, Mode};
+use inlock_core::{Estimator, Health};
+use inlock_sim::compare::{calibrate_both, full_config_for};
+use inlock_sim::run::{interpolate, simulate};
+use inlock_sim::scenario::Scenario;
+use inlock_sim::sweep::config_for;
+
+#[derive(Default)]
+struct Acc {
+    n: f64,
+    s: [f64; 6],
+    s2: [f64; 6],
+}
+
+fn main() -> Result<()> {
+    let a: Vec<String> = std::env::args().skip(1).collect();
+    let h: f64 = a.first().map_or(Ok(2.0), |s| s.parse())?;
+    let v: f64 = a.get(1).map_or(Ok(0.2), |s| s.parse())?;
+    let seeds: u64 = a.get(2).map_or(Ok(4), |s| s.parse())?;
+    let mut set = vec![
+        format!("receiver.height_m={h}"),
+        format!("robot.cruise_speed_m_s={v}"),
+        format!("robot.max_speed_m_s={}", v.max(0.22)),
+        "optics.occlusion.rate_per_s=0.0".to_string(),
+    ];
+    let mut full_set = Vec::new();
+    for kv in a.iter().skip(3) {
+        match kv.strip_prefix("full.") {
+            Some(f) => full_set.push(f.to_string()),
+            None => set.push(kv.clone()),
+        }
+    }
+    let cal_sc = Scenario::load("data/scenarios/calibration.toml".as_ref(), &set)?;
+    let sc = Scenario::load("data/scenarios/default.toml".as_ref(), &set)?;
+    let mut acc = Acc::default();
+    for seed in 0..seeds {
+        let cal = calibrate_both(&cal_sc, 1001 + 2 * seed)?;
+        let out = simulate(&sc, 1002 + 2 * seed);
+        let mut cfg: Config = config_for(&sc, &Config::paper_default());
+        cfg.mode = Mode::Full;
+        cfg.full = full_config_for(&sc, &out, &cfg.full);
+        for kv in &full_set {
+            let (k, val) = kv.split_once('=').unwrap_or((kv, ""));
+            let text = format!("[full]\n{k} = {val}\n");
+            let t: toml::Value = toml::from_str(&text)?;
+            let mut base = toml::Value::try_from(&cfg)?;
+            base["full"]
+                .as_table_mut()
+                .unwrap()
+                .insert(k.to_string(), t["full"][k].clone());
+            cfg = base.try_into()?;
+        }
+        let mut est = Estimator::try_new(&cfg, &cal).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut t0 = None;
+        for e in out.inputs().iter().filter_map(|i| est.push(i)) {
+            if !e.health.contains(Health::INITIALISED) {
+                continue;
+            }
+            let t0 = *t0.get_or_insert(e.t_us);
+            if e.t_us - t0 < 2_000_000 {
+                continue;
+            }
+            let Some(t) = interpolate(&out.truth, e.t_us, 50_000) else {
+                continue;
+            };
+            let yaw = t.yaw_rad();
+            let (s, c) = yaw.sin_cos();
+            let dx = f64::from(e.position_m[0]) - t.position_m[0];
+            let dy = f64::from(e.position_m[1]) - t.position_m[1];
+            let dz = f64::from(e.position_m[2]) - t.position_m[2];
+            let q = e.q_wxyz.map(f64::from);
+            let eyaw =
+                (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
+            let mut dpsi = eyaw - yaw;
+            while dpsi > std::f64::consts::PI {
+                dpsi -= 2.0 * std::f64::consts::PI;
+            }
+            while dpsi < -std::f64::consts::PI {
+                dpsi += 2.0 * std::f64::consts::PI;
+            }
+            let along = c * dx + s * dy;
+            let cross = -s * dx + c * dy;
+            let upx = |q: [f64; 4]| {
+                [
+                    2.0 * (q[1] * q[3] - q[0] * q[2]),
+                    2.0 * (q[2] * q[3] + q[0] * q[1]),
+                ]
+            };
+            let ue = upx(q);
+            let ut = upx(t.q_wxyz);
+            let r = [along, cross, dz, dpsi, ue[0] - ut[0], ut[0]];
+            acc.n += 1.0;
+            for ((s, s2), v) in acc.s.iter_mut().zip(acc.s2.iter_mut()).zip(r) {
+                *s += v;
+                *s2 += v * v;
+            }
+        }
+    }
+    let names = [
+        "along cm",
+        "cross cm",
+        "height cm",
+        "heading mrad",
+        "up_x mrad",
+        "true up_x mrad",
+    ];
+    let scale = [100.0, 100.0, 100.0, 1000.0, 1000.0, 1000.0];
+    for k in 0..6 {
+        let m = acc.s[k] / acc.n;
+        let sd = (acc.s2[k] / acc.n - m * m).max(0.0).sqrt();
+        println!(
+            "{:>13}: mean {:>7.2}  std {:>7.2}",
+            names[k],
+            m * scale[k],
+            sd * scale[k]
+        );
+    }
+    Ok(())
+}

@@ -253,14 +253,14 @@ impl LedPre {
 }
 
 /// One channel's model value in split form and its gradient with respect to the body position
-/// and yaw. `ln V = expo + ln(geo)`; keeping `geo` linear lets the estimator form the innovation
-/// `ln(V_meas / geo) - expo` with a single logarithm per channel.
+/// and yaw. `ln V = expo - ln(inv_geo)`; keeping the geometric factor linear lets the estimator
+/// form the innovation `ln(V_meas · inv_geo) - expo` with a single logarithm per channel.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ChannelJac {
     /// `ln gamma_i + ln g_j - theta² / (2 sigma_i²)`.
     pub expo: f32,
-    /// `cos phi_j / D_ij²`, 1/m².
-    pub geo: f32,
+    /// `D_ij² / cos phi_j` (the inverse of eq. 1's geometric factor), m².
+    pub inv_geo: f32,
     /// `d ln V / d (x, y, z)` of the body origin, 1/m.
     pub d_pos: [f32; 3],
     /// `d ln V / d yaw` (rotation about world z), 1/rad.
@@ -270,12 +270,110 @@ pub struct ChannelJac {
 impl ChannelJac {
     /// Predicted `ln V` (no offset).
     pub fn ln_v(&self) -> f32 {
-        self.expo + libm::logf(self.geo)
+        self.expo - ln_approx(self.inv_geo)
     }
 
-    /// `ln(v) - ln V_pred` for an offset-corrected amplitude `v > 0` (one logarithm).
+    /// `ln(v) - ln V_pred` for an offset-corrected amplitude `v > 0` (one logarithm, by
+    /// [`ln_approx`]).
     pub fn residual(&self, v: f32) -> f32 {
-        libm::logf(v / self.geo) - self.expo
+        ln_approx(v * self.inv_geo) - self.expo
+    }
+}
+
+/// `ln 2` split for `e · ln 2`: the high part has 8 trailing zero bits, so `e · LN2_HI` is exact
+/// for `|e| < 256`.
+const LN2_HI: f32 = f32::from_bits(0x3f31_7200); // 0.693145751953125
+/// `ln 2 - LN2_HI`.
+const LN2_LO: f32 = f32::from_bits(0x35bfbe8e); // 1.4286068e-6
+
+/// Natural logarithm by plain IEEE-754 single-precision arithmetic (one division, seven
+/// multiplications, an integer-to-float conversion), so it is bit-identical on every target
+/// like the basic operations themselves, and half the cost of `libm::logf` on the soft-float
+/// Cortex-M4 (measured on the QEMU harness).
+///
+/// `x = 2^e m` with `m` in `[√½, √2)`, `ln m = 2 atanh(t)`, `t = (m - 1) / (m + 1)`,
+/// `|t| ≤ 0.1716`, by the series `2 (t + t³/3 + t⁵/5 + t⁷/7)`: truncation error at most
+/// `2 |t|⁹ / 9 / (1 - t²) < 3.0e-8`. With rounding the total error is below
+/// `1.5e-7 + 6e-8 |ln x|` (checked against f64 in the unit test over 1e-30..1e30), i.e. a few
+/// ulp — far below the ~1e-2 noise of a log amplitude. Zero, negative, subnormal, infinite and
+/// NaN inputs go to `libm::logf`.
+#[inline]
+pub fn ln_approx(x: f32) -> f32 {
+    let b = crate::quat::bits(x);
+    // Positive normal finite: biased exponent 1..=254, sign clear.
+    if b.wrapping_sub(0x0080_0000) >= 0x7f00_0000 {
+        return libm::logf(crate::quat::opaque(x));
+    }
+    let mut e = (b >> 23) as i32 - 127;
+    let mut mb = (b & 0x007f_ffff) | 0x3f80_0000;
+    // m in [1, 2) → [√½, √2): above √2 (0x3fb504f3) halve m.
+    if mb > 0x3fb5_04f3 {
+        mb -= 0x0080_0000;
+        e += 1;
+    }
+    let m = f32::from_bits(mb);
+    // m - 1 is exact (Sterbenz).
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    let p = t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0)));
+    let ln_m = crate::quat::twice(t + t * p);
+    if e == 0 {
+        return ln_m;
+    }
+    let ef = e as f32;
+    ef * LN2_HI + (ef * LN2_LO + ln_m)
+}
+
+/// Largest `w = 1 - cos theta` the series of [`theta2_series`] covers (theta ≤ 1.047 rad).
+pub const THETA_SERIES_MAX_W: f32 = 0.5;
+
+/// Coefficients of `theta² = w (c0 + c1 w + c2 w² + c3 w³ + c4 w⁴)`, `w = 1 - cos theta`,
+/// least-squares fit on `[0, 0.5]` (Chebyshev nodes): largest error 7e-8 in exact arithmetic,
+/// 2.1e-7 evaluated in f32 (the rounding of theta² ≤ 1.1 itself is 6e-8).
+const TH2_C: [f32; 5] = [
+    2.000_006,
+    0.333_168_36,
+    0.090_339_35,
+    0.023_130_622,
+    0.018_862_136,
+];
+/// The derivative `d theta² / d w = 2 theta / sin theta`: `(k + 1) c_k` of [`TH2_C`] (relative
+/// error below 4.4e-6 against `2 acos(u) / sqrt(1 - u²)`).
+const TH2_D: [f32; 5] = [
+    2.000_006,
+    0.666_336_7,
+    0.271_018_03,
+    0.092_522_49,
+    0.094_310_68,
+];
+
+/// `(theta², d theta²/d w)` for `w = 1 - cos theta` in `[0, THETA_SERIES_MAX_W]`, without
+/// `acosf`, `sqrtf` or a division: `d theta² / d u = -2 theta / sin theta` is what the gradient
+/// needs.
+#[inline]
+pub fn theta2_series(w: f32) -> (f32, f32) {
+    let c = &TH2_C;
+    let d = &TH2_D;
+    let f = w * (c[0] + w * (c[1] + w * (c[2] + w * (c[3] + w * c[4]))));
+    let df = d[0] + w * (d[1] + w * (d[2] + w * (d[3] + w * d[4])));
+    (f, df)
+}
+
+/// `(theta², d theta²/d w)` for any `u = cos theta` in `[-1, 1]`: the series where it holds,
+/// `acosf` beyond (wide angles, e.g. the multi-start solve far from the beacon).
+#[inline]
+fn theta2(u: f32) -> (f32, f32) {
+    let w = 1.0 - u;
+    if crate::quat::gt(THETA_SERIES_MAX_W, w) {
+        theta2_series(w)
+    } else {
+        // Hidden operand: LLVM must not speculate this arm into the common path.
+        let u = crate::quat::opaque(u);
+        let th = libm::acosf(u);
+        let s2 = 1.0 - u * u;
+        // theta / sin(theta) from u (no second transcendental); at u = -1 sin theta = 0.
+        let th_over_s = if s2 > 1e-8 { th / libm::sqrtf(s2) } else { 1.0 };
+        (th * th, 2.0 * th_over_s)
     }
 }
 
@@ -284,6 +382,10 @@ impl ChannelJac {
 /// `pd` and `normal` are the PD position and normal in the world frame, `lever = R b_j` the PD's
 /// offset from the body origin in the world frame, `ln_gain_pd = ln g_j`. A yaw change rotates
 /// both the lever and the normal about world z.
+///
+/// Cost on the soft-float MCU: one `sqrtf`, one division, no `acosf` within 1.047 rad of the LED
+/// axis ([`theta2_series`]); the tests are integer compares on the bit patterns (a soft-float
+/// compare is a call).
 pub fn ln_amplitude_jac(
     led: &LedPre,
     ln_gain_pd: f32,
@@ -291,53 +393,120 @@ pub fn ln_amplitude_jac(
     normal: [f32; 3],
     lever: [f32; 3],
 ) -> Option<ChannelJac> {
+    use crate::quat::{finite, gt_finite};
     let d = [
         pd[0] - led.position_m[0],
         pd[1] - led.position_m[1],
         pd[2] - led.position_m[2],
     ];
     let d2 = dot(d, d);
-    if !(d2 > 1e-6) {
-        return None;
-    }
-    let inv_dd = 1.0 / libm::sqrtf(d2);
-    let inv_d2 = inv_dd * inv_dd;
     let md = -dot(normal, d);
-    if !(md > 0.0) {
+    if !(gt_finite(d2, 1e-6) && gt_finite(md, 0.0)) {
         return None;
     }
+    let dd = libm::sqrtf(d2);
+    // One division for both inverses.
+    let inv = 1.0 / (md * dd);
+    let inv_md = inv * dd;
+    let inv_dd = inv * md;
+    let inv_d2 = inv_dd * inv_dd;
     let u = (dot(led.axis, d) * inv_dd).clamp(-1.0, 1.0);
-    let th = libm::acosf(u);
-    let expo = led.ln_gamma + ln_gain_pd - led.k * th * th;
-    let geo = md * inv_d2 * inv_dd;
-    // theta / sin(theta) -> 1 as theta -> 0; sin from u avoids a second transcendental.
-    let s2 = 1.0 - u * u;
-    let th_over_s = if s2 > 1e-8 { th / libm::sqrtf(s2) } else { 1.0 };
-    let c_th = 2.0 * led.k * th_over_s * inv_dd;
-    let inv_md = 1.0 / md;
-    let three_inv_d2 = 3.0 * inv_d2;
-    let u_inv_dd = u * inv_dd;
-    let mut g = [0.0f32; 3];
-    for a in 0..3 {
-        // d(-k th²)/dd + d ln(-m·d)/dd + d(-1.5 ln D²)/dd
-        g[a] = c_th * (led.axis[a] - u_inv_dd * d[a]) - normal[a] * inv_md - three_inv_d2 * d[a];
-    }
+    let (th2, dth2_dw) = theta2(u);
+    let expo = led.ln_gamma + ln_gain_pd - led.k * th2;
+    let inv_geo = d2 * dd * inv_md;
+    // d(-k th²)/dd = k (d th²/dw) (axis - u d / D) / D; d ln(-m·d)/dd = -m / (-m·d);
+    // d(-1.5 ln D²)/dd = -3 d / D².
+    let c_th = led.k * dth2_dw * inv_dd;
+    let alpha = c_th * u * inv_dd + 3.0 * inv_d2;
+    let g = [
+        c_th * led.axis[0] - alpha * d[0] - normal[0] * inv_md,
+        c_th * led.axis[1] - alpha * d[1] - normal[1] * inv_md,
+        c_th * led.axis[2] - alpha * d[2] - normal[2] * inv_md,
+    ];
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
     let d_yaw = g[1] * lever[0] - g[0] * lever[1] + (d[0] * normal[1] - d[1] * normal[0]) * inv_md;
-    if !(expo.is_finite()
-        && geo > 0.0
-        && geo.is_finite()
-        && g[0].is_finite()
-        && g[1].is_finite()
-        && g[2].is_finite()
-        && d_yaw.is_finite())
+    if !(finite(expo)
+        && gt_finite(inv_geo, 0.0)
+        && finite(g[0])
+        && finite(g[1])
+        && finite(g[2])
+        && finite(d_yaw))
     {
         return None;
     }
     Some(ChannelJac {
         expo,
-        geo,
+        inv_geo,
         d_pos: g,
         d_yaw,
     })
+}
+
+#[cfg(test)]
+mod approx_tests {
+    use super::*;
+
+    #[test]
+    fn ln_approx_error_bound() {
+        // Geometric sweep over 60 decades plus the mantissa boundaries near √2 and 1.
+        let mut worst = 0.0f64;
+        let mut x = 1e-30f64;
+        while x < 1e30 {
+            for xf in [
+                x as f32,
+                (x * core::f64::consts::SQRT_2) as f32,
+                (x * 0.999_999) as f32,
+            ] {
+                let got = f64::from(ln_approx(xf));
+                let want = libm::log(f64::from(xf));
+                let err = (got - want).abs();
+                // The bound of the doc comment.
+                let bound = 1.5e-7 + 6e-8 * want.abs();
+                assert!(
+                    err <= bound,
+                    "ln_approx({xf:e}) = {got}, want {want}, err {err:e}"
+                );
+                worst = worst.max(err / bound);
+            }
+            x *= 1.003;
+        }
+        assert!(worst > 0.0);
+        // Outside the fast path: libm's answers exactly.
+        for v in [0.0f32, -1.0, f32::INFINITY, f32::NAN, 1e-40] {
+            assert_eq!(ln_approx(v).to_bits(), libm::logf(v).to_bits());
+        }
+        assert_eq!(ln_approx(1.0), 0.0);
+    }
+
+    #[test]
+    fn theta2_series_error_bound() {
+        let n = 20_000;
+        for k in 0..=n {
+            let u = 1.0 - THETA_SERIES_MAX_W * k as f32 / n as f32;
+            let (f, df) = theta2(u);
+            let th = libm::acos(f64::from(u));
+            // 2.1e-7 from the fit and f32 evaluation (doc of TH2_C).
+            assert!(
+                (f64::from(f) - th * th).abs() < 2.5e-7,
+                "u {u}: {f} vs {}",
+                th * th
+            );
+            let want = if th > 1e-4 {
+                2.0 * th / libm::sin(th)
+            } else {
+                2.0
+            };
+            // 4.4e-6 relative (doc of TH2_D).
+            assert!(
+                (f64::from(df) - want).abs() < 5e-6 * want,
+                "u {u}: {df} vs {want}"
+            );
+        }
+        // Beyond the series: acosf, so any angle is right.
+        for u in [0.4f32, 0.0, -0.7, -1.0] {
+            let (f, _) = theta2(u);
+            let th = libm::acosf(u);
+            assert_eq!(f, th * th);
+        }
+    }
 }

@@ -41,7 +41,15 @@ fn main() -> Result<()> {
     let sc = Scenario::load("data/scenarios/default.toml".as_ref(), &set)?;
     let mut acc = Acc::default();
     for seed in 0..seeds {
-        let cal = calibrate_both(&cal_sc, 1001 + 2 * seed)?;
+        let mut cal = calibrate_both(&cal_sc, 1001 + 2 * seed)?;
+        if std::env::var_os("NOMINAL").is_some() {
+            // The twin's own geometry: isolates the estimator from the calibration fit.
+            let g = inlock_sim::sensors::Geometry::new(&sc);
+            let p = inlock_core::full::ModelParams::from_geometry(&g.beacon, &g.receiver);
+            let mut m = cal.model.expect("model");
+            m.params = p;
+            cal.model = Some(m);
+        }
         let out = simulate(&sc, 1002 + 2 * seed);
         let mut cfg: Config = config_for(&sc, &Config::paper_default());
         cfg.mode = Mode::Full;

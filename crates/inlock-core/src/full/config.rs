@@ -28,13 +28,13 @@ pub struct FullConfig {
     pub gain_drift_std: f32,
     /// Correlation time of that drift, s.
     pub gain_drift_tau_s: f32,
-    /// Uncalibrated additive offset of each amplitude (demodulator offset that changes between
-    /// runs), standard deviation in V; adds `(offset / V)²` to the variance of `ln V`.
+    /// Uncalibrated additive offset of each photodiode's amplitudes (demodulator offset that
+    /// changes between runs), standard deviation in V: the prior of the offset states.
     pub offset_uncertainty_v: f32,
-    /// Time constant of the loop tracking each photodiode's additive offset, s; 0 = off.
-    pub offset_tau_s: f32,
-    /// Largest offset the loop may track, V.
-    pub offset_limit_v: f32,
+    /// Random walk of each photodiode's additive offset (an EKF state), V/√s.
+    pub offset_walk_v: f32,
+    /// The offset states are updated only this long after a (re-)initialisation, s.
+    pub offset_learn_after_s: f32,
     /// Random walk of the horizontal position (model error), m/√s.
     pub position_noise_m: f32,
     /// Random walk of the height (floor unevenness, ramps beyond the tilt model), m/√s.
@@ -90,8 +90,8 @@ impl Default for FullConfig {
             gain_drift_std: 0.06,
             gain_drift_tau_s: 5.0,
             offset_uncertainty_v: 0.002,
-            offset_tau_s: 10.0,
-            offset_limit_v: 0.02,
+            offset_walk_v: 1e-5,
+            offset_learn_after_s: 3.0,
             position_noise_m: 0.002,
             height_noise_m: 0.002,
             yaw_noise_rad: 0.003,

@@ -1,7 +1,9 @@
-//! The full-mode EKF: state `[x, y, z, yaw, c, v]` — position of PD A in the world frame (m),
-//! heading (rad), the beacon's common-mode log gain `c` (LED power drift: it multiplies every
-//! amplitude alike, so it would otherwise read as a height change) and the robot's forward
-//! speed (m/s). The lateral velocity of PD A follows from the differential-drive kinematics
+//! The full-mode EKF: state `[x, y, z, yaw, c, v, o_A, o_B, o_C]` — position of PD A in the
+//! world frame (m), heading (rad), the beacon's common-mode log gain `c` (LED power drift: it
+//! multiplies every amplitude alike, so it would otherwise read as a height change), the robot's
+//! forward speed (m/s) and each photodiode's additive amplitude offset (V: the demodulator's,
+//! different every run; `o / V` in `ln V` changes with the amplitude as the robot moves, which
+//! makes it observable, and left out it bends height and heading by centimetres). The lateral velocity of PD A follows from the differential-drive kinematics
 //! (yaw rate times the configured mount offset), and the yaw-rate bias is tracked outside the
 //! filter by an integral loop on the heading corrections: each extra state costs ~15 % per
 //! frame on the Cortex-M4.
@@ -13,7 +15,7 @@
 #![allow(non_snake_case)]
 
 /// State dimension.
-pub const N: usize = 6;
+pub const N: usize = 9;
 /// State indices.
 pub const IX: usize = 0;
 /// y index.
@@ -26,6 +28,8 @@ pub const IPSI: usize = 3;
 pub const IC: usize = 4;
 /// Forward speed index.
 pub const IV: usize = 5;
+/// Index of photodiode A's additive offset (B and C follow), V.
+pub const IO: usize = 6;
 
 /// Filter state and covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,15 +101,35 @@ impl Ekf {
         self.P = B;
     }
 
-    /// Scalar update with innovation `nu`, Jacobian row over `(x, y, z, yaw)` = `h` and `1` for
-    /// the common log gain `c` (it enters every log amplitude with unit weight), variance `r`,
-    /// gated at `nu² / S > gate`.
-    pub fn update_ln(&mut self, nu: f32, h: &[f32; 4], r: f32, gate: f32) -> Update {
+    /// Scalar update with innovation `nu`, Jacobian row over `(x, y, z, yaw)` = `h`, `1` for
+    /// the common log gain `c` (it enters every log amplitude with unit weight) and `h_off` for
+    /// the offset state `i_off` of the channel's photodiode, variance `r`, gated at `nu² / S > gate`.
+    pub fn update_ln(
+        &mut self,
+        nu: f32,
+        h: &[f32; 4],
+        i_off: usize,
+        h_off: f32,
+        r: f32,
+        gate: f32,
+    ) -> Update {
+        let i_off = i_off.min(N - 1);
         let mut pht = [0.0f32; N];
         for (row, out) in self.P.iter().zip(pht.iter_mut()) {
-            *out = row[0] * h[0] + row[1] * h[1] + row[2] * h[2] + row[3] * h[3] + row[4];
+            *out = row[0] * h[0]
+                + row[1] * h[1]
+                + row[2] * h[2]
+                + row[3] * h[3]
+                + row[IC]
+                + row[i_off] * h_off;
         }
-        let s = h[0] * pht[0] + h[1] * pht[1] + h[2] * pht[2] + h[3] * pht[3] + pht[4] + r;
+        let s = h[0] * pht[0]
+            + h[1] * pht[1]
+            + h[2] * pht[2]
+            + h[3] * pht[3]
+            + pht[IC]
+            + h_off * pht[i_off]
+            + r;
         if !(s > 0.0) || !s.is_finite() {
             return Update::Degenerate;
         }

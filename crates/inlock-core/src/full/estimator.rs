@@ -4,7 +4,7 @@
 //! innovation gating, and loss / recovery handling with a multi-start re-initialisation.
 
 use super::config::{FullConfig, ModelCalibration};
-use super::ekf::{Ekf, GEntry, IC, IPSI, IV, IX, IY, IZ, N, Update};
+use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::{TiltFilter, tilt_quaternion};
@@ -55,8 +55,8 @@ pub struct FullEstimator {
     last_dt_s: f32,
     /// Body-frame mean of the tilt filter's horizontal up components (accelerometer bias / g).
     up_bias: [f32; 2],
-    /// Tracked additive offset of each photodiode on top of the calibrated ones, V.
-    offset_v: [f32; PD_COUNT],
+    /// Time since the last (re-)initialisation, s.
+    tracked_s: f32,
     /// Time the bias estimate has averaged over, s.
     up_bias_s: f32,
     /// Bias-corrected yaw rate over the last prediction interval, rad/s.
@@ -67,11 +67,8 @@ pub struct FullEstimator {
     stats: FullStats,
 }
 
-/// Per channel `[pd][led]` of an applied update: the log residual at the prior and its Jacobian
-/// row over `x, y, z, yaw`.
-type Residuals = [[Option<(f32, [f32; 4])>; MAX_LEDS]; PD_COUNT];
-
-const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-4, 1e-4, 1e-4];
+const X0: [f32; N] = [0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
 
 impl FullEstimator {
     /// A full-mode estimator from its tuning and the physical-model calibration.
@@ -81,7 +78,7 @@ impl FullEstimator {
             cal: *cal,
             pre: Pre::new(&cal.params),
             tilt: TiltFilter::default(),
-            ekf: Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0], DIAG0),
+            ekf: Ekf::new(X0, DIAG0),
             initialised: false,
             last_imu_us: None,
             last_opt_us: None,
@@ -98,7 +95,7 @@ impl FullEstimator {
             last_dt_s: 0.0,
             frame_rate_rad_s: 0.0,
             up_bias: [0.0; 2],
-            offset_v: [0.0; PD_COUNT],
+            tracked_s: 0.0,
             up_bias_s: 0.0,
             frame_tilt_q: [1.0, 0.0, 0.0, 0.0],
             frame_tilt_r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -243,7 +240,6 @@ impl FullEstimator {
         let floor2 = self.cfg.model_noise_ln * self.cfg.model_noise_ln;
         let rel2 = self.cal.noise_rel * self.cal.noise_rel;
         let abs2 = self.cal.noise_abs_v * self.cal.noise_abs_v;
-        let off2 = self.cfg.offset_uncertainty_v * self.cfg.offset_uncertainty_v;
         let scale = self.cfg.noise_scale.max(0.1);
         for j in 0..PD_COUNT {
             for i in 0..n {
@@ -257,13 +253,13 @@ impl FullEstimator {
                     self.stats.channels_saturated += 1;
                     continue;
                 }
-                let vc = v - self.pre.offset_v[j][i] - self.offset_v[j];
+                let vc = v - self.pre.offset_v[j][i] - self.ekf.x[IO + j];
                 if !(vc > self.cfg.min_amplitude_v) {
                     health.insert(Health::REJECT_NON_POSITIVE);
                     self.stats.channels_dark += 1;
                     continue;
                 }
-                let var = rel2 + (abs2 + off2) / (vc * vc) + floor2;
+                let var = rel2 + abs2 / (vc * vc) + floor2;
                 m.v[j][i] = vc;
                 m.var[j][i] = scale * scale * var;
             }
@@ -295,8 +291,10 @@ impl FullEstimator {
         let vs = self.cfg.init_velocity_sigma_m_s;
         let (s, c) = libm::sincosf(p[3]);
         self.cs = [c, s];
+        let ov = self.cfg.offset_uncertainty_v * self.cfg.offset_uncertainty_v + 1e-12;
+        let old = self.ekf;
         self.ekf = Ekf::new(
-            [p[0], p[1], p[2], p[3], c0, 0.0],
+            [p[0], p[1], p[2], p[3], c0, 0.0, 0.0, 0.0, 0.0],
             [
                 0.05 * 0.05,
                 0.05 * 0.05,
@@ -305,9 +303,23 @@ impl FullEstimator {
                 0.05 * 0.05,
                 self.cfg.gain_drift_std * self.cfg.gain_drift_std + 1e-6,
                 vs * vs,
+                ov,
+                ov,
+                ov,
             ],
         );
+        if self.stats.inits > 0 && old.finite() {
+            // A re-initialisation keeps what was learnt of the offsets (they do not change with
+            // the pose); the measurements above were already corrected by them.
+            for a in IO..N {
+                self.ekf.x[a] = old.x[a];
+                for b in IO..N {
+                    self.ekf.P[a][b] = old.P[a][b];
+                }
+            }
+        }
         self.initialised = true;
+        self.tracked_s = 0.0;
         self.unseen_s = 0.0;
         self.bad_frames = 0;
         self.stats.inits += 1;
@@ -391,6 +403,9 @@ impl FullEstimator {
             yaw_q * dt,
             2.0 * c.gain_drift_std * c.gain_drift_std * decay,
             c.accel_noise_m_s2 * c.accel_noise_m_s2 * dt,
+            c.offset_walk_v * c.offset_walk_v * dt,
+            c.offset_walk_v * c.offset_walk_v * dt,
+            c.offset_walk_v * c.offset_walk_v * dt,
         ];
         self.ekf.propagate(&g, &q);
         self.yaw_accum_rad = 0.0;
@@ -424,7 +439,9 @@ impl FullEstimator {
         let mut ch = [[None; MAX_LEDS]; PD_COUNT];
         eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &rot, &shift, &mut ch);
         let (mut used, mut gated) = (0u32, 0u32);
-        let mut resid0: Residuals = [[None; MAX_LEDS]; PD_COUNT];
+        // The offsets are learnt only once the track has settled: fitted to an initial transient
+        // they would lock in wrong (they hardly change afterwards).
+        let learn_offsets = self.tracked_s >= self.cfg.offset_learn_after_s;
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
                 let var = m.var[j][i];
@@ -441,13 +458,17 @@ impl FullEstimator {
                     wrap(x[IPSI] - x0[IPSI]),
                 ];
                 // The common log gain enters with unit weight: its current value, not a change.
-                let r0 = cj.residual(m.v[j][i]);
-                let nu = r0 - x[IC] - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
-                match self.ekf.update_ln(nu, &h, var, self.cfg.gate_nis) {
-                    Update::Used => {
-                        used += 1;
-                        resid0[j][i] = Some((r0, h));
-                    }
+                // ln(v - o) moves by -(o - o0) / v when the offset estimate moves from o0.
+                let h_off = if learn_offsets { 1.0 / m.v[j][i] } else { 0.0 };
+                let nu = cj.residual(m.v[j][i])
+                    - x[IC]
+                    - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3])
+                    - h_off * (x[IO + j] - x0[IO + j]);
+                match self
+                    .ekf
+                    .update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis)
+                {
+                    Update::Used => used += 1,
                     Update::Gated => {
                         gated += 1;
                         health.insert(Health::REJECT_GATE);
@@ -456,7 +477,6 @@ impl FullEstimator {
                 }
             }
         }
-        self.track_offsets(m, &resid0, &x0);
         let dpsi = wrap(self.ekf.x[IPSI] - x0[IPSI]);
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
@@ -470,41 +490,6 @@ impl FullEstimator {
         self.stats.channels_used += used;
         self.stats.channels_gated += gated;
         (used, gated)
-    }
-
-    /// Integral loop on each photodiode's additive offset (the demodulator's, redrawn every run):
-    /// the residual left after the frame's update, in volts (`v · r` for a small log residual
-    /// `r`), averaged over the photodiode's LEDs, moves the estimate by `dt / offset_tau_s` of it.
-    /// An offset reads as `o / V` in `ln V`: it changes with the amplitude as the robot moves,
-    /// which a pose error cannot mimic for long, so the loop separates the two over seconds.
-    fn track_offsets(&mut self, m: &Meas, resid0: &Residuals, x0: &[f32; N]) {
-        if !(self.cfg.offset_tau_s > 0.0) || !(self.last_dt_s > 0.0) {
-            return;
-        }
-        let x = &self.ekf.x;
-        let dx = [
-            x[IX] - x0[IX],
-            x[IY] - x0[IY],
-            x[IZ] - x0[IZ],
-            wrap(x[IPSI] - x0[IPSI]),
-        ];
-        let g = (self.last_dt_s / self.cfg.offset_tau_s).min(1.0);
-        let lim = self.cfg.offset_limit_v;
-        for (j, row) in resid0.iter().enumerate() {
-            let (mut sum, mut n) = (0.0f32, 0.0f32);
-            for (i, r) in row.iter().enumerate().take(self.pre.n_leds) {
-                if let Some((r0, h)) = r {
-                    let post =
-                        r0 - x[IC] - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3]);
-                    sum += m.v[j][i] * post;
-                    n += 1.0;
-                }
-            }
-            if n > 0.0 {
-                let o = self.offset_v[j] + g * sum / n;
-                self.offset_v[j] = o.clamp(-lim, lim);
-            }
-        }
     }
 
     /// One optical frame: predict, update channel by channel, handle loss and recovery.
@@ -548,6 +533,7 @@ impl FullEstimator {
             self.last_dt_s = dt;
             self.predict(dt);
             let (used, gated) = self.update(&m, &mut health);
+            self.tracked_s += dt;
             if used == 0 {
                 health.insert(Health::COASTING);
                 self.unseen_s += dt;
@@ -572,7 +558,7 @@ impl FullEstimator {
                 self.bad_frames = 0;
                 self.unseen_s = 0.0;
                 if !self.ekf.finite() {
-                    self.ekf = Ekf::new([0.0, 0.0, -2.0, 0.0, 0.0, 0.0], DIAG0);
+                    self.ekf = Ekf::new(X0, DIAG0);
                 }
             }
         }

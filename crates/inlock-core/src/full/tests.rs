@@ -669,13 +669,22 @@ fn frequency_division_at_100_hz_is_more_accurate() {
         ramp_m: 0.0,
     };
     let (mut e33, mut e100) = (0.0, 0.0);
+    // This world's offsets are fixed and calibrated (`true_model`, fitted with `fit_offsets`),
+    // so the run-to-run offset states have nothing to learn: they are off here. Learning them
+    // where there is nothing to learn costs accuracy (100 Hz: 0.009 -> 0.025 m in this test, the
+    // faster rate locks the offsets in sooner); in the twin, whose demodulator offsets are
+    // redrawn every run, it halves the error (`inlock-sim compare`).
+    let fc = FullConfig {
+        offset_learn_after_s: f32::INFINITY,
+        ..FullConfig::default()
+    };
     for seed in 0..3 {
         let run = simulate(&truth, &tr, &default_run_cfg(), 40 + seed);
-        e33 += run_estimator(&cal, &FullConfig::default(), &run, 3.0).pos_rmse;
+        e33 += run_estimator(&cal, &fc, &run, 3.0).pos_rmse;
         let mut rc = default_run_cfg();
         rc.optical_hz = 100.0;
         let run = simulate(&truth, &tr, &rc, 40 + seed);
-        e100 += run_estimator(&cal, &FullConfig::default(), &run, 3.0).pos_rmse;
+        e100 += run_estimator(&cal, &fc, &run, 3.0).pos_rmse;
     }
     std::println!("33 Hz {:.4} m, 100 Hz {:.4} m", e33 / 3.0, e100 / 3.0);
     assert!(e100 < e33);

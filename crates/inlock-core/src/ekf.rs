@@ -179,6 +179,19 @@ impl Ekf {
         r: f32,
         gate_sigma: f32,
     ) -> ScalarUpdate {
+        self.update_scalar_s(hx, hy, nu, r, gate_sigma).0
+    }
+
+    /// [`Self::update_scalar`], also returning the innovation variance `S` it tested.
+    #[inline]
+    fn update_scalar_s(
+        &mut self,
+        hx: f32,
+        hy: f32,
+        nu: f32,
+        r: f32,
+        gate_sigma: f32,
+    ) -> (ScalarUpdate, f32) {
         let P = &self.P;
         let u = [
             hx * P[0][0] + hy * P[0][2],
@@ -188,12 +201,12 @@ impl Ekf {
         ];
         let S = hx * u[0] + hy * u[2] + r;
         if !(S > 0.0) || !S.is_finite() || !nu.is_finite() {
-            return ScalarUpdate::Invalid;
+            return (ScalarUpdate::Invalid, S);
         }
         if gate_sigma > 0.0 && nu * nu > gate_sigma * gate_sigma * S {
-            return ScalarUpdate::Gated;
+            return (ScalarUpdate::Gated, S);
         }
-        self.joseph_product(u, hx, hy, S, r, nu)
+        (self.joseph_product(u, hx, hy, S, r, nu), S)
     }
 
     /// The Joseph form evaluated as products, `W = (I - K H) P`, `P' = W (I - K H)ᵀ + K r Kᵀ`,
@@ -257,20 +270,38 @@ impl Ekf {
         g_ok: &[bool; PD_COUNT],
         cfg: &EkfConfig,
     ) -> (u32, u32) {
-        let x0 = self.x;
         let (mut applied, mut gated) = (0u32, 0u32);
-        let mut count = |res: ScalarUpdate| match res {
+        self.update_rows(obs, r, r_ok, g, g_ok, cfg, |_, _, _, res| match res {
             ScalarUpdate::Applied => applied += 1,
             ScalarUpdate::Gated => gated += 1,
             ScalarUpdate::Invalid => {}
-        };
+        });
+        (applied, gated)
+    }
+
+    /// [`Self::update`], calling `row(index, ν, S, result)` for every usable row in processing
+    /// order (index 0–2: ratio rows of A, B, C; 3–5: range rows), with the sequential innovation
+    /// `ν` and its variance `S` (each conditioned on the rows before it).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_rows(
+        &mut self,
+        obs: &Observation,
+        r: &[f32; PD_COUNT],
+        r_ok: &[bool; PD_COUNT],
+        g: &[f32; PD_COUNT],
+        g_ok: &[bool; PD_COUNT],
+        cfg: &EkfConfig,
+        mut row: impl FnMut(usize, f32, f32, ScalarUpdate),
+    ) {
+        let x0 = self.x;
         // Ratio rows (eq. 54–55, 57): r_j = (x + ox_j) / (z + z_j); ∂/∂x = 1/(z + z_j).
         for j in 0..PD_COUNT {
             if r_ok[j] {
                 let hx = obs.inv_dz[j];
                 let h0 = (x0[0] + obs.ox[j]) * hx;
                 let nu = r[j] - h0 - hx * (self.x[0] - x0[0]);
-                count(self.update_scalar(hx, 0.0, nu, cfg.ratio_var, cfg.gate_sigma));
+                let (res, s) = self.update_scalar_s(hx, 0.0, nu, cfg.ratio_var, cfg.gate_sigma);
+                row(j, nu, s, res);
             }
         }
         // Range rows: h_j = (dx² + dy²) / (z + z_j)²; ∂/∂x = 2 dx/(z+z_j)², ∂/∂y = 2 dy/(z+z_j)².
@@ -288,10 +319,10 @@ impl Ekf {
                 // The linearisation correction uses the true derivative in x even in the paper
                 // variant only where the row has it: with hx = 0 the row ignores x, as in eq. 58.
                 let nu = g[j] - h0 - hx * (self.x[0] - x0[0]) - hy * (self.x[2] - x0[2]);
-                count(self.update_scalar(hx, hy, nu, cfg.tan2_var, cfg.gate_sigma));
+                let (res, s) = self.update_scalar_s(hx, hy, nu, cfg.tan2_var, cfg.gate_sigma);
+                row(PD_COUNT + j, nu, s, res);
             }
         }
-        (applied, gated)
     }
 }
 
@@ -515,6 +546,79 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn sequential_nis_equals_batch_nis() {
+        // Σ ν̃²/S̃ of the sequential rows is the joint νᵀ S⁻¹ ν of the batch (S = H P Hᵀ + R,
+        // 6×6, rows correlated through P), the identity `PaperEstimator::last_update` uses.
+        let mut cfg = Config::paper_default().ekf;
+        cfg.jacobian = Jacobian::Full;
+        cfg.gate_sigma = 0.0;
+        let pds = [[0.0, 0.0, 0.0], [0.13, 0.0, 0.0], [0.0, 0.19, 0.0]];
+        let (c, s, z) = (0.6f32, 0.8f32, -2.0f32);
+        let obs = Observation::new(&pds, c, s, z);
+        let mut e = Ekf::new(0.2, 0.7, &cfg);
+        e.predict(0.5, c, s, 0.05);
+        e.P[0][2] = 0.3 * libm::sqrtf(e.P[0][0] * e.P[2][2]);
+        e.P[2][0] = e.P[0][2];
+        let (x0, p0) = (e.x, e.P);
+        // Measurements a little off the prediction.
+        let h = |j: usize| {
+            let (dx, dy) = ((x0[0] + obs.ox[j]) as f64, (x0[2] + obs.oy[j]) as f64);
+            let i = obs.inv_dz[j] as f64;
+            (
+                dx * i,
+                (dx * dx + dy * dy) * i * i,
+                [i, 0.0],
+                [2.0 * dx * i * i, 2.0 * dy * i * i],
+            )
+        };
+        let r: [f32; 3] = core::array::from_fn(|j| (h(j).0 + 0.02 * (j as f64 - 1.0)) as f32);
+        let g: [f32; 3] = core::array::from_fn(|j| (h(j).1 - 0.015 + 0.01 * j as f64) as f32);
+        let ok = [true; 3];
+        let mut seq = 0.0f64;
+        e.update_rows(&obs, &r, &ok, &g, &ok, &cfg, |_, nu, s, res| {
+            assert_eq!(res, ScalarUpdate::Applied);
+            seq += (nu as f64) * (nu as f64) / s as f64;
+        });
+        // Batch in f64.
+        let mut rows = [[0.0f64; 2]; 6];
+        let mut nu = [0.0f64; 6];
+        let mut rr = [0.0f64; 6];
+        for j in 0..3 {
+            let (h0r, h0g, hr, hg) = h(j);
+            (rows[j], nu[j], rr[j]) = (hr, r[j] as f64 - h0r, cfg.ratio_var as f64);
+            (rows[3 + j], nu[3 + j], rr[3 + j]) = (hg, g[j] as f64 - h0g, cfg.tan2_var as f64);
+        }
+        let pb = [
+            [p0[0][0] as f64, p0[0][2] as f64],
+            [p0[2][0] as f64, p0[2][2] as f64],
+        ];
+        let mut sm = [[0.0f64; 6]; 6];
+        for a in 0..6 {
+            for b in 0..6 {
+                for k in 0..2 {
+                    for l in 0..2 {
+                        sm[a][b] += rows[a][k] * pb[k][l] * rows[b][l];
+                    }
+                }
+            }
+            sm[a][a] += rr[a];
+        }
+        let w = crate::linalg::solve_spd(&sm, &nu, 0.0).unwrap();
+        let batch: f64 = (0..6).map(|k| nu[k] * w[k]).sum();
+        assert!(
+            batch > 1.0,
+            "the test's innovations should be well above noise: {batch}"
+        );
+        // f32 sequential vs f64 batch: measured 2e-7 relative; 1e-4 leaves room for rounding in
+        // the f32 downdates (rows carrying far more information than the prior) while a wrong
+        // S̃ or ν̃ in any row moves the sum by a whole term.
+        assert!(
+            (seq - batch).abs() < 1e-4 * batch,
+            "sequential {seq} vs batch {batch}"
+        );
     }
 
     #[test]

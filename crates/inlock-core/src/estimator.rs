@@ -9,7 +9,7 @@ use crate::calibration::Calibration;
 use crate::config::{Config, Mode};
 use crate::full::FullEstimator;
 use crate::paper::PaperEstimator;
-use crate::types::{Estimate, Health, ImuSample, Input, OpticalFrame};
+use crate::types::{Estimate, Health, ImuSample, Input, OpticalFrame, UpdateReport};
 
 #[derive(Debug, Clone)]
 #[allow(clippy::large_enum_variant)]
@@ -115,5 +115,14 @@ impl Estimator {
     /// The last estimate produced, if any frame has been pushed.
     pub fn last_estimate(&self) -> Option<&Estimate> {
         self.last.as_ref()
+    }
+
+    /// The innovations and NIS of the last optical frame's update, evaluated on demand;
+    /// `None` when that frame made no update, and in full mode for now.
+    pub fn last_update(&self) -> Option<UpdateReport> {
+        match &self.inner {
+            Inner::Paper(p) => p.last_update(),
+            Inner::Full(_) => None,
+        }
     }
 }

@@ -11,11 +11,14 @@
 use crate::calibration::Calibration;
 use crate::cf::{ComplementaryFilter, OpticalGeometry};
 use crate::config::{Config, Jacobian};
-use crate::ekf::{Ekf, Observation};
+use crate::ekf::{Ekf, Observation, ScalarUpdate};
 use crate::measurement::{self, Measurements};
 use crate::quat;
 use crate::solver::{self, HeadingSystem};
-use crate::types::{Estimate, Health, ImuSample, OpticalFrame, PD_COUNT};
+use crate::types::{
+    Estimate, Health, ImuSample, OpticalFrame, PD_COUNT, RowStatus, UpdateReport, UpdateRow,
+    UpdateRowKind,
+};
 
 /// The paper-mode estimator.
 #[derive(Debug, Clone)]
@@ -45,9 +48,31 @@ pub struct PaperEstimator {
     imu_dt: (u64, f32),
     optical_dt: (u64, f32),
     last: Estimate,
+    /// For [`PaperEstimator::last_update`], which evaluates the last frame's update on demand
+    /// from what the step already had: the frame (its measurements are recomputed from it, bit
+    /// for bit) and the prior after the prediction, `[x, y, P_xx, P_xy, P_yy]` (the rows' `H`
+    /// are non-zero in x and y only, so the innovations, their variances and the sequential
+    /// update depend on nothing else; NaN: the frame made no update). The heading comes from
+    /// the emitted estimate. On the MCU this is a block copy and six stores per frame
+    /// (`cargo xtask mcu-bench`: +41 mean / +40 max instructions per step).
+    report_frame: OpticalFrame,
+    report_prior: [f32; 5],
 }
 
 const US_TO_S: f32 = 1e-6;
+
+/// The unit heading `(cos, sin)` of `q` for the observation model (`(1, 0)` when undefined).
+#[inline(always)]
+fn heading_cs(q: [f32; 4]) -> (f32, f32) {
+    let (c, s) = quat::yaw_cs_raw(q);
+    let n2 = c * c + s * s;
+    if quat::gt(n2, 1e-12) {
+        let k = 1.0 / libm::sqrtf(n2);
+        (c * k, s * k)
+    } else {
+        (1.0, 0.0)
+    }
+}
 
 /// `d_us` in seconds (`d_us as f32 * 1e-6`), from `cache` when the step repeats.
 #[inline]
@@ -92,6 +117,12 @@ impl PaperEstimator {
                 yaw_var_rad2: cfg.heading_var_rad2,
                 health: Health::NO_IMU,
             },
+            report_frame: OpticalFrame {
+                t_us: 0,
+                amplitude_v: [[0.0; crate::types::MAX_LEDS]; PD_COUNT],
+                led_count: 0,
+            },
+            report_prior: [f32::NAN; 5],
         }
     }
 
@@ -234,6 +265,7 @@ impl PaperEstimator {
     /// One optical frame: heading correction, EKF prediction and update. Never panics; every
     /// problem is a flag in the returned estimate.
     pub fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
+        self.report_prior[0] = f32::NAN;
         let mut health = Health::default();
         health.insert(core::mem::take(&mut self.imu_health));
         if self.last_imu_t_us.is_none() {
@@ -260,16 +292,7 @@ impl PaperEstimator {
             self.correct_heading(&m, &mut health);
         }
 
-        let (c, s) = {
-            let (c, s) = quat::yaw_cs_raw(self.cf.quaternion());
-            let n2 = c * c + s * s;
-            if quat::gt(n2, 1e-12) {
-                let k = 1.0 / libm::sqrtf(n2);
-                (c * k, s * k)
-            } else {
-                (1.0, 0.0)
-            }
-        };
+        let (c, s) = heading_cs(self.cf.quaternion());
 
         if let (Some(dt), Some(_)) = (dt, self.ekf.as_ref())
             && dt > self.cfg.gates.max_optical_gap_s
@@ -285,6 +308,7 @@ impl PaperEstimator {
             match self.ekf.as_mut() {
                 Some(ekf) => {
                     ekf.predict(dt.unwrap_or(0.0), c, s, self.cfg.ekf.velocity_noise_m2_s3);
+                    self.report_prior = [ekf.x[0], ekf.x[2], ekf.P[0][0], ekf.P[0][2], ekf.P[2][2]];
                     let (applied, gated) = if self.fused {
                         let applied = ekf.update_paper_fused(
                             &obs,
@@ -319,7 +343,113 @@ impl PaperEstimator {
         if !used {
             health.insert(Health::COASTING);
         }
-        self.emit(f.t_us, health)
+        let e = self.emit(f.t_us, health);
+        self.report_frame = *f;
+        e
+    }
+
+    /// The innovations of the last optical frame's EKF update; `None` when that frame made
+    /// none (no filter yet, the initialising frame, a time gap or a time going backwards).
+    /// Evaluated here, not in the step, from the step's prior and its frame: the six rows are
+    /// re-run in their sequential form on the prior's `(x, y)` block, which reproduces the
+    /// step's sequential update (gate on, or the full Jacobian) bit for bit, so the rows it
+    /// gated are the rows reported gated, and its fused form (paper Jacobian, no gate) to f32
+    /// rounding. Valid until the next `push_optical` (IMU samples do not change it).
+    pub fn last_update(&self) -> Option<UpdateReport> {
+        let [x, y, pxx, pxy, pyy] = self.report_prior;
+        if x.is_nan() {
+            return None;
+        }
+        let cfg = &self.cfg.ekf;
+        let (c, s) = heading_cs(self.last.q_wxyz);
+        let m = &measurement::measure(&self.report_frame, &self.cal, &self.cfg.gates);
+        let obs = Observation::with_inv_dz(&self.cfg.receiver.pd_positions_m, c, s, self.inv_dz);
+        let mut rows = [UpdateRow {
+            kind: UpdateRowKind::Ratio,
+            pd: 0,
+            innovation: f32::NAN,
+            variance: f32::NAN,
+            nis: f32::NAN,
+            status: RowStatus::Unused,
+        }; 2 * PD_COUNT];
+        // Prior innovations and their variances H P⁻ Hᵀ + R, per row.
+        let mut range_info = 0.0f32;
+        for j in 0..PD_COUNT {
+            let (ratio, range) = rows.split_at_mut(PD_COUNT);
+            ratio[j].pd = j as u8;
+            range[j].pd = j as u8;
+            range[j].kind = UpdateRowKind::Tan2;
+            if m.ratio_ok[j] {
+                let hx = obs.inv_dz[j];
+                ratio[j].innovation = m.r[j] - (x + obs.ox[j]) * hx;
+                ratio[j].variance = hx * hx * pxx + cfg.ratio_var;
+            }
+            if m.tan2_ok[j] {
+                let i2 = obs.inv_dz[j] * obs.inv_dz[j];
+                let (dx, dy) = (x + obs.ox[j], y + obs.oy[j]);
+                let hx = match cfg.jacobian {
+                    Jacobian::Full => 2.0 * dx * i2,
+                    Jacobian::Paper => 0.0,
+                };
+                let hy = 2.0 * dy * i2;
+                range[j].innovation = m.g[j] - (dx * dx + dy * dy) * i2;
+                range[j].variance =
+                    hx * hx * pxx + 2.0 * hx * hy * pxy + hy * hy * pyy + cfg.tan2_var;
+                range_info += hy * hy;
+            }
+        }
+        // The sequential update from the prior block (velocities play no part in it).
+        let mut prior = Ekf {
+            x: [x, 0.0, y, 0.0],
+            P: [
+                [pxx, 0.0, pxy, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [pxy, 0.0, pyy, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+        };
+        prior.update_rows(
+            &obs,
+            &m.r,
+            &m.ratio_ok,
+            &m.g,
+            &m.tan2_ok,
+            cfg,
+            |i, nu, s, res| {
+                rows[i].status = match res {
+                    ScalarUpdate::Applied => RowStatus::Applied,
+                    ScalarUpdate::Gated => RowStatus::Gated,
+                    ScalarUpdate::Invalid => RowStatus::Invalid,
+                };
+                if res != ScalarUpdate::Invalid {
+                    rows[i].nis = nu * nu / s;
+                }
+            },
+        );
+        if self.fused && !(range_info > 1e-12) {
+            // The fused step skips the range triple when it carries no y information.
+            for r in rows[PD_COUNT..].iter_mut() {
+                if r.status == RowStatus::Applied {
+                    r.status = RowStatus::Invalid;
+                    r.nis = f32::NAN;
+                }
+            }
+        }
+        let mut report = UpdateReport {
+            t_us: self.report_frame.t_us,
+            rows: heapless::Vec::new(),
+            nis: 0.0,
+            dof: 0,
+        };
+        for r in rows {
+            if r.status == RowStatus::Applied {
+                report.nis += r.nis;
+                report.dof += 1;
+            }
+            // Six rows fit the nine-row capacity.
+            let _ = report.rows.push(r);
+        }
+        Some(report)
     }
 
     fn emit(&mut self, t_us: u64, mut health: Health) -> Estimate {

@@ -118,3 +118,78 @@ pub enum Input {
     /// An optical frame.
     Optical(OpticalFrame),
 }
+
+/// Most measurement rows one optical update can have (full mode: one log amplitude per
+/// photodiode and LED; paper mode uses six: three ratios and three ranges).
+pub const MAX_UPDATE_ROWS: usize = PD_COUNT * MAX_LEDS;
+
+/// What a row of an optical update measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum UpdateRowKind {
+    /// Paper mode's ratio `r_j = f_j(l_j)` (eq. 11), dimensionless.
+    Ratio,
+    /// Paper mode's range `g_j = tan²(θ_1j)` (eq. 27), dimensionless.
+    Tan2,
+    /// Full mode's log amplitude of LED `led` (0-based), ln V.
+    LnAmplitude {
+        /// LED index (0-based).
+        led: u8,
+    },
+}
+
+/// What happened to a row of an optical update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RowStatus {
+    /// The measurement was not usable (bad amplitude); the row was not evaluated.
+    Unused,
+    /// Applied to the state.
+    Applied,
+    /// Rejected by the innovation gate.
+    Gated,
+    /// Skipped: non-finite values or a non-positive innovation variance.
+    Invalid,
+}
+
+/// One row of an optical update.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UpdateRow {
+    /// What the row measures.
+    pub kind: UpdateRowKind,
+    /// Photodiode (0 = A, 1 = B, 2 = C).
+    pub pd: u8,
+    /// Innovation against the prior, `z - h(X⁻)`, in the row's unit (NaN when `Unused`).
+    pub innovation: f32,
+    /// Its predicted variance `H P⁻ Hᵀ + R` (NaN when `Unused`). The rows share the prior, so
+    /// they are correlated: the `innovation² / variance` of the rows do not add up to
+    /// [`UpdateReport::nis`].
+    pub variance: f32,
+    /// This row's term of the joint NIS: `ν̃² / S̃` of the row processed after the rows before
+    /// it (the sequential form of the update, the quantity the gate tests). NaN when `Unused`
+    /// or `Invalid`.
+    pub nis: f32,
+    /// What happened to it.
+    pub status: RowStatus,
+}
+
+/// The innovations of the last optical update, for consistency checks (NIS) and plots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpdateReport {
+    /// Time of the optical frame, µs (the last frame's: a frame without an update has no
+    /// report).
+    pub t_us: u64,
+    /// The rows in processing order (paper mode: r_A, r_B, r_C, g_A, g_B, g_C).
+    pub rows: heapless::Vec<UpdateRow, MAX_UPDATE_ROWS>,
+    /// Normalised innovation squared of the applied rows jointly, `νᵀ S⁻¹ ν` (the sum of the
+    /// applied rows' [`UpdateRow::nis`]); χ² with [`UpdateReport::dof`] degrees of freedom
+    /// when the filter is consistent.
+    pub nis: f32,
+    /// Degrees of freedom of `nis`: the number of applied rows.
+    pub dof: u8,
+}
+
+impl UpdateReport {
+    /// `nis / dof` (1 on average for a consistent filter); `None` when no row was applied.
+    pub fn nis_per_dof(&self) -> Option<f32> {
+        (self.dof > 0).then(|| self.nis / self.dof as f32)
+    }
+}

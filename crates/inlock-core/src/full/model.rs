@@ -337,15 +337,9 @@ const TH2_C: [f32; 5] = [
     0.023_130_622,
     0.018_862_136,
 ];
-/// The derivative `d theta² / d w = 2 theta / sin theta`: `(k + 1) c_k` of [`TH2_C`] (relative
-/// error below 4.4e-6 against `2 acos(u) / sqrt(1 - u²)`).
-const TH2_D: [f32; 5] = [
-    2.000_006,
-    0.666_336_7,
-    0.271_018_03,
-    0.092_522_49,
-    0.094_310_68,
-];
+/// The derivative `d theta² / d w = 2 theta / sin theta` by its own cubic least-squares fit on
+/// `[0, 0.5]` (relative error below 2.2e-5; the gradient needs far less).
+const TH2_D: [f32; 4] = [1.999_956_1, 0.669_376_7, 0.241_057, 0.187_523_57];
 
 /// `(theta², d theta²/d w)` for `w = 1 - cos theta` in `[0, THETA_SERIES_MAX_W]`, without
 /// `acosf`, `sqrtf` or a division: `d theta² / d u = -2 theta / sin theta` is what the gradient
@@ -355,7 +349,7 @@ pub fn theta2_series(w: f32) -> (f32, f32) {
     let c = &TH2_C;
     let d = &TH2_D;
     let f = w * (c[0] + w * (c[1] + w * (c[2] + w * (c[3] + w * c[4]))));
-    let df = d[0] + w * (d[1] + w * (d[2] + w * (d[3] + w * d[4])));
+    let df = d[0] + w * (d[1] + w * (d[2] + w * d[3]));
     (f, df)
 }
 
@@ -393,11 +387,15 @@ pub fn ln_amplitude_jac(
     normal: [f32; 3],
     lever: [f32; 3],
 ) -> Option<ChannelJac> {
-    use crate::quat::{finite, gt_finite};
+    use crate::quat::{add_nz, bits, finite, gt_finite, lin2, opaque};
+    // LED positions and axes have exact zeros (LED1 on the x axis pointing at nadir, LED3 on
+    // the y axis), PD A's lever is zero: skipped products and sums save ~10 soft-float calls
+    // per channel (`add_nz` / `lin2` keep the branch with an opaque operand).
+    let lp = led.position_m;
     let d = [
-        pd[0] - led.position_m[0],
-        pd[1] - led.position_m[1],
-        pd[2] - led.position_m[2],
+        add_nz(pd[0], -lp[0]),
+        add_nz(pd[1], -lp[1]),
+        add_nz(pd[2], -lp[2]),
     ];
     let d2 = dot(d, d);
     let md = -dot(normal, d);
@@ -410,7 +408,9 @@ pub fn ln_amplitude_jac(
     let inv_md = inv * dd;
     let inv_dd = inv * md;
     let inv_d2 = inv_dd * inv_dd;
-    let u = (dot(led.axis, d) * inv_dd).clamp(-1.0, 1.0);
+    let ax = led.axis;
+    let ad = add_nz(ax[2] * d[2], lin2(d[0], ax[0], d[1], ax[1]));
+    let u = (ad * inv_dd).clamp(-1.0, 1.0);
     let (th2, dth2_dw) = theta2(u);
     let expo = led.ln_gamma + ln_gain_pd - led.k * th2;
     let inv_geo = d2 * dd * inv_md;
@@ -418,13 +418,20 @@ pub fn ln_amplitude_jac(
     // d(-1.5 ln D²)/dd = -3 d / D².
     let c_th = led.k * dth2_dw * inv_dd;
     let alpha = c_th * u * inv_dd + 3.0 * inv_d2;
-    let g = [
-        c_th * led.axis[0] - alpha * d[0] - normal[0] * inv_md,
-        c_th * led.axis[1] - alpha * d[1] - normal[1] * inv_md,
-        c_th * led.axis[2] - alpha * d[2] - normal[2] * inv_md,
-    ];
+    let mut g = [0.0f32; 3];
+    for a in 0..3 {
+        let t = alpha * d[a] + normal[a] * inv_md;
+        g[a] = if bits(ax[a]) << 1 == 0 {
+            -t
+        } else {
+            c_th * opaque(ax[a]) - t
+        };
+    }
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
-    let d_yaw = g[1] * lever[0] - g[0] * lever[1] + (d[0] * normal[1] - d[1] * normal[0]) * inv_md;
+    let d_yaw = add_nz(
+        (d[0] * normal[1] - d[1] * normal[0]) * inv_md,
+        lin2(g[1], lever[0], -g[0], lever[1]),
+    );
     if !(finite(expo)
         && gt_finite(inv_geo, 0.0)
         && finite(g[0])
@@ -496,9 +503,9 @@ mod approx_tests {
             } else {
                 2.0
             };
-            // 4.4e-6 relative (doc of TH2_D).
+            // 2.2e-5 relative (doc of TH2_D).
             assert!(
-                (f64::from(df) - want).abs() < 5e-6 * want,
+                (f64::from(df) - want).abs() < 2.5e-5 * want,
                 "u {u}: {df} vs {want}"
             );
         }

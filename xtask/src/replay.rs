@@ -144,7 +144,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 }
 
 /// Entity paths `rerun rrd print` must list for the demo: the beacon, the photodiodes, both
-/// trajectories and the time series.
+/// trajectories and the time series (with the paper-mode filter's NIS and row innovations).
 const REQUIRED_ENTITIES: &[&str] = &[
     "/world/beacon/leds",
     "/world/beacon/cones",
@@ -158,6 +158,9 @@ const REQUIRED_ENTITIES: &[&str] = &[
     "/series/error/x",
     "/series/amplitude/A_LED1",
     "/series/l/A",
+    "/series/update/nis",
+    "/series/update/row/r_A",
+    "/series/update/row/g_C",
 ];
 
 fn check_rrd(rerun: &Path, rrd: &Path) -> Result<()> {

@@ -145,7 +145,11 @@ pub const SERIES_VIEWS: &[(&str, &str)] = &[
     ("errors (m, rad)", paths::SERIES_ERROR),
     ("amplitudes (V)", paths::SERIES_AMPLITUDE),
     ("l = ln(V2/V1) per photodiode", paths::SERIES_L),
-    ("innovation ln(V/V_model), NIS", paths::SERIES_INNOVATION),
+    ("model innovation ln(V/V_model)", paths::SERIES_INNOVATION),
+    (
+        "filter update: NIS, row innovations ν/√S",
+        paths::SERIES_UPDATE,
+    ),
     ("covariance trace (m², rad²)", paths::SERIES_COVARIANCE),
     ("health flags (events)", paths::SERIES_HEALTH),
 ];

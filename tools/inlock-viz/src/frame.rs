@@ -112,8 +112,49 @@ pub struct ReplayFrame {
     /// for LED1, with `V_predicted` from the radiometric model at the estimated pose (None when
     /// it cannot be formed).
     pub innovation: Option<[f32; PD_COUNT]>,
-    /// Normalised innovation squared of the filter update, when the estimator reports it.
+    /// Normalised innovation squared of the filter update (`Estimator::last_update`: the
+    /// applied rows jointly, χ² with `nis_dof` degrees of freedom when the filter is
+    /// consistent); None when the frame made no update or the estimator does not report it.
     pub nis: Option<f32>,
+    /// Degrees of freedom of `nis` (rows applied).
+    pub nis_dof: u8,
+    /// Normalised innovation `ν / √S` of each row of the update against the prior (paper mode:
+    /// r_A, r_B, r_C, g_A, g_B, g_C, see [`UPDATE_ROW_NAMES`]; NaN where the row was unusable),
+    /// about N(0, 1) per row for a consistent filter; None without a report.
+    pub update_rows: Option<[f32; UPDATE_ROWS]>,
+}
+
+/// Rows of a paper-mode update the viewer plots.
+pub const UPDATE_ROWS: usize = 2 * PD_COUNT;
+/// Their names (ratio rows, then range rows `tan²θ₁`), in `update_rows` order.
+pub const UPDATE_ROW_NAMES: [&str; UPDATE_ROWS] = ["r_A", "r_B", "r_C", "g_A", "g_B", "g_C"];
+
+/// The viewer's fields from an estimator's update report: `(nis, dof, rows)`. The rows are
+/// filled for paper-mode reports (ratio and range rows, in order); other reports give the NIS
+/// only.
+pub fn update_fields(
+    report: Option<&inlock_core::UpdateReport>,
+) -> (Option<f32>, u8, Option<[f32; UPDATE_ROWS]>) {
+    let Some(r) = report else {
+        return (None, 0, None);
+    };
+    use inlock_core::UpdateRowKind::{Ratio, Tan2};
+    let paper = r.rows.len() == UPDATE_ROWS
+        && r.rows.iter().enumerate().all(|(i, row)| {
+            row.kind == if i < PD_COUNT { Ratio } else { Tan2 }
+                && usize::from(row.pd) == i % PD_COUNT
+        });
+    let rows = paper.then(|| {
+        core::array::from_fn(|i| {
+            let row = &r.rows[i];
+            if row.variance > 0.0 {
+                row.innovation / row.variance.sqrt()
+            } else {
+                f32::NAN
+            }
+        })
+    });
+    (Some(r.nis), r.dof, rows)
 }
 
 impl ReplayFrame {
@@ -327,12 +368,55 @@ mod tests {
             led_count: 2,
             innovation: None,
             nis: None,
+            nis_dof: 0,
+            update_rows: None,
         };
         let l = f.log_ratio();
         assert!((l[0].unwrap() - 2f32.ln()).abs() < 1e-6);
         assert!(l[1].is_none() && l[2].is_none());
         f.amplitude_v[1] = [2.0, 2.0, 0.0];
         assert_eq!(f.log_ratio()[1], Some(0.0));
+    }
+
+    #[test]
+    fn update_fields_from_a_paper_run() {
+        // A paper-mode estimator on the model's own amplitudes: once it updates, the frame
+        // carries its NIS and six finite normalised rows; before, nothing.
+        use inlock_core::model::{Pose, amplitudes};
+        let cfg = inlock_core::Config::paper_default();
+        let cal = inlock_core::Calibration::from_model_grid(
+            &cfg.beacon,
+            &cfg.receiver,
+            cfg.height_m,
+            1.5,
+        )
+        .unwrap();
+        let mut est = inlock_core::Estimator::new(&cfg, &cal);
+        assert_eq!(update_fields(est.last_update().as_ref()), (None, 0, None));
+        let mut seen = 0;
+        for k in 0..40u64 {
+            let pose = Pose::level(0.1 + 0.004 * k as f32, 0.8, -cfg.height_m, 0.3);
+            est.push_optical(&inlock_core::OpticalFrame {
+                t_us: 30_000 * k,
+                amplitude_v: amplitudes(&cfg.beacon, &cfg.receiver, &pose),
+                led_count: 2,
+            });
+            let report = est.last_update();
+            let (nis, dof, rows) = update_fields(report.as_ref());
+            if let Some(r) = report {
+                seen += 1;
+                assert_eq!((nis, dof), (Some(r.nis), 6));
+                let rows = rows.expect("paper rows");
+                for (k, v) in rows.iter().enumerate() {
+                    let row = &r.rows[k];
+                    assert!(v.is_finite(), "{row:?}");
+                    // ν/√S, squared, is the row's own ν²/S.
+                    let own = row.innovation * row.innovation / row.variance;
+                    assert!((v * v - own).abs() <= 1e-5 * own.max(1e-6), "{v} {own}");
+                }
+            }
+        }
+        assert!(seen > 30, "{seen} updates in 40 frames");
     }
 
     #[test]

@@ -183,7 +183,10 @@ impl LiveLogger {
                     amplitude_v,
                     led_count,
                     innovation,
+                    // The device sends estimates, not its filter's innovations.
                     nis: None,
+                    nis_dof: 0,
+                    update_rows: None,
                 };
                 self.rows.log(rec, &frame)?;
                 self.frames += 1;

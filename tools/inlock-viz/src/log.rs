@@ -136,10 +136,24 @@ pub fn scalar_series(led_count: usize) -> Vec<(String, String, [u8; 3])> {
         ));
     }
     s.push((
-        format!("{}/nis", paths::SERIES_INNOVATION),
-        "NIS".into(),
+        format!("{}/nis", paths::SERIES_UPDATE),
+        "NIS (applied rows)".into(),
         [200, 200, 200],
     ));
+    for (k, name) in crate::frame::UPDATE_ROW_NAMES.iter().enumerate() {
+        // Ratio rows in the photodiodes' colours, range rows in lighter shades.
+        let base = PD_RGB[k % PD_COUNT];
+        let c = if k < PD_COUNT {
+            base
+        } else {
+            base.map(|x| (x as f32 + (255.0 - x as f32) * 0.45) as u8)
+        };
+        s.push((
+            format!("{}/row/{name}", paths::SERIES_UPDATE),
+            format!("ν/√S {name}"),
+            c,
+        ));
+    }
     s.push((
         format!("{}/position", paths::SERIES_COVARIANCE),
         "trace P_xy (m²)".into(),
@@ -495,11 +509,14 @@ impl SeriesIndex {
     fn nis(&self) -> usize {
         9 + PD_COUNT * self.led_count + 2 * PD_COUNT
     }
+    fn update_row(&self, k: usize) -> usize {
+        self.nis() + 1 + k
+    }
     fn cov_pos(&self) -> usize {
-        self.nis() + 1
+        self.nis() + 1 + crate::frame::UPDATE_ROWS
     }
     fn cov_heading(&self) -> usize {
-        self.nis() + 2
+        self.cov_pos() + 1
     }
 }
 
@@ -614,6 +631,13 @@ pub fn derive(
     }
     if let Some(nis) = f.nis.filter(|v| v.is_finite()) {
         d.scalars.push((idx.nis(), f64::from(nis)));
+    }
+    if let Some(rows) = f.update_rows {
+        for (k, v) in rows.iter().enumerate() {
+            if v.is_finite() {
+                d.scalars.push((idx.update_row(k), f64::from(*v)));
+            }
+        }
     }
     if f.estimate.is_some() {
         let h = f.health();

@@ -63,8 +63,10 @@ pub const SERIES_ERROR: &str = "/series/error";
 pub const SERIES_AMPLITUDE: &str = "/series/amplitude";
 /// Time series: `l = ln(V2/V1)`.
 pub const SERIES_L: &str = "/series/l";
-/// Time series: innovations and NIS.
+/// Time series: model innovation `ln(V/V_model)` at the estimated pose (any estimate source).
 pub const SERIES_INNOVATION: &str = "/series/innovation";
+/// Time series: the filter update's NIS and normalised row innovations (`last_update`).
+pub const SERIES_UPDATE: &str = "/series/update";
 /// Time series: covariance trace.
 pub const SERIES_COVARIANCE: &str = "/series/covariance";
 /// Time series: health flags as events.

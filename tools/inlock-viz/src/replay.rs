@@ -141,8 +141,13 @@ pub fn frames_from_inputs(
                 }
             }
             Input::Optical(f) => {
+                let mut report = None;
                 let e = match (recorded, est.as_mut()) {
-                    (_, Some(est)) => Some(est.push_optical(f)),
+                    (_, Some(est)) => {
+                        let e = est.push_optical(f);
+                        report = est.last_update();
+                        Some(e)
+                    }
                     (Some(r), None) => {
                         let e = r.get(k).copied();
                         k += 1;
@@ -151,6 +156,7 @@ pub fn frames_from_inputs(
                     (None, None) => None,
                 };
                 let innovation = e.and_then(|e| model_innovation(cfg, &e, &f.amplitude_v));
+                let (nis, nis_dof, update_rows) = crate::frame::update_fields(report.as_ref());
                 frames.push(ReplayFrame {
                     t_s: (f.t_us.saturating_sub(t0)) as f64 * 1e-6,
                     estimate: e,
@@ -158,7 +164,9 @@ pub fn frames_from_inputs(
                     amplitude_v: f.amplitude_v,
                     led_count: f.led_count,
                     innovation,
-                    nis: None,
+                    nis,
+                    nis_dof,
+                    update_rows,
                 });
             }
         }

@@ -102,7 +102,11 @@ pub fn frames(scene: &Scene, duration_s: f64, rate_hz: f64) -> Vec<ReplayFrame> 
                     (0.01 * (t * 1.7).sin()) as f32,
                     (0.01 * (t * 1.1).sin()) as f32,
                 ]),
-                nis: Some((2.0 + (t * 0.7).sin()) as f32),
+                nis: Some((6.0 + 2.0 * (t * 0.7).sin()) as f32),
+                nis_dof: 6,
+                update_rows: Some(core::array::from_fn(|k| {
+                    (0.8 * (t * (0.9 + 0.2 * k as f64)).sin()) as f32
+                })),
             }
         })
         .collect()

@@ -109,6 +109,23 @@ fn check_counts(scene: &Scene, frames: &[ReplayFrame], c: &Counts) {
         let nl = frames.iter().filter(|f| f.log_ratio()[j].is_some()).count();
         assert_eq!(temporal(c, &format!("/series/l/{pd}")), nl, "l {pd}");
     }
+    // The filter update: NIS per reported frame, each row where it was usable.
+    let n_nis = frames
+        .iter()
+        .filter(|f| f.nis.is_some_and(f32::is_finite))
+        .count();
+    assert_eq!(temporal(c, "/series/update/nis"), n_nis, "NIS");
+    for (k, name) in inlock_viz::frame::UPDATE_ROW_NAMES.iter().enumerate() {
+        let n = frames
+            .iter()
+            .filter(|f| f.update_rows.is_some_and(|r| r[k].is_finite()))
+            .count();
+        assert_eq!(
+            temporal(c, &format!("/series/update/row/{name}")),
+            n,
+            "row {name}"
+        );
+    }
     // Every series has its static style.
     for (path, _, _) in scalar_series(scene.leds.len()) {
         assert_eq!(c.get(&path).map(|v| v.0), Some(1), "style of {path}");
@@ -177,4 +194,26 @@ fn demo_replay_entities_and_counts() {
         temporal(&c, "/series/x/reference") > 0,
         "the demo has a reference"
     );
+    // Re-estimated in paper mode: nearly every frame reports its update (all but the frames
+    // before the filter exists and the one that initialises it), with six rows.
+    let reported = replay.frames.iter().filter(|f| f.nis.is_some()).count();
+    assert!(
+        reported + 5 >= replay.frames.len(),
+        "{reported} of {} frames report an update",
+        replay.frames.len()
+    );
+    assert!(
+        temporal(&c, "/series/update/row/g_C") + 5 >= replay.frames.len(),
+        "range rows plotted"
+    );
+    // The demo's noise is the twin's, the filter's noise the configuration's: the mean NIS
+    // per row is printed for the record, and must at least be a positive finite number.
+    let (sum, dof) = replay
+        .frames
+        .iter()
+        .filter_map(|f| f.nis.map(|n| (f64::from(n), f64::from(f.nis_dof))))
+        .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let per_dof = sum / dof;
+    eprintln!("demo: mean NIS per applied row {per_dof:.3} over {dof} rows");
+    assert!(per_dof.is_finite() && per_dof > 0.0, "{per_dof}");
 }

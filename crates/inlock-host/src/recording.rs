@@ -258,6 +258,35 @@ fn object(title: &str, props: &[(&str, serde_json::Value)]) -> Vec<u8> {
     .unwrap_or_default()
 }
 
+/// A JSON channel on `topic` with its own JSON Schema titled `title`; returns the channel id.
+fn add_json_channel<W: Write + std::io::Seek>(
+    w: &mut mcap::Writer<W>,
+    topic: &str,
+    title: &str,
+    schema: Vec<u8>,
+) -> std::result::Result<u16, mcap::McapError> {
+    let sid = w.add_schema(title, "jsonschema", &schema)?;
+    w.add_channel(sid, topic, "json", &BTreeMap::new())
+}
+
+/// The `ros2msg` schema `name` with its definition `text`; returns the schema id.
+fn add_ros2_schema<W: Write + std::io::Seek>(
+    w: &mut mcap::Writer<W>,
+    name: &str,
+    text: &str,
+) -> std::result::Result<u16, mcap::McapError> {
+    w.add_schema(name, "ros2msg", text.as_bytes())
+}
+
+/// A CDR channel on `topic` with schema `sid`; returns the channel id.
+fn add_cdr_channel<W: Write + std::io::Seek>(
+    w: &mut mcap::Writer<W>,
+    sid: u16,
+    topic: &str,
+) -> std::result::Result<u16, mcap::McapError> {
+    w.add_channel(sid, topic, "cdr", &BTreeMap::new())
+}
+
 fn estimate_schema(title: &str) -> Vec<u8> {
     object(
         title,
@@ -374,15 +403,8 @@ impl RecordingWriter {
         let raw = w
             .add_channel(0, TOPIC_RAW, RAW_ENCODING, &raw_md)
             .map_err(m)?;
-        let none = BTreeMap::new();
-        let mut json_channel = |topic: &str,
-                                title: &str,
-                                schema: Vec<u8>|
-         -> std::result::Result<u16, mcap::McapError> {
-            let sid = w.add_schema(title, "jsonschema", &schema)?;
-            w.add_channel(sid, topic, "json", &none)
-        };
-        let hello = json_channel(
+        let hello = add_json_channel(
+            &mut w,
             "/inlock/hello",
             "inlock.Hello",
             object(
@@ -397,7 +419,8 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let imu = json_channel(
+        let imu = add_json_channel(
+            &mut w,
             "/inlock/imu",
             "inlock.Imu",
             object(
@@ -410,7 +433,8 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let optical = json_channel(
+        let optical = add_json_channel(
+            &mut w,
             "/inlock/optical",
             "inlock.Optical",
             object(
@@ -427,13 +451,15 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let estimate = json_channel(
+        let estimate = add_json_channel(
+            &mut w,
             "/inlock/estimate",
             "inlock.Estimate",
             estimate_schema("inlock.Estimate"),
         )
         .map_err(m)?;
-        let status = json_channel(
+        let status = add_json_channel(
+            &mut w,
             "/inlock/status",
             "inlock.Status",
             object(
@@ -453,7 +479,8 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let log = json_channel(
+        let log = add_json_channel(
+            &mut w,
             "/inlock/log",
             "inlock.Log",
             object(
@@ -469,30 +496,18 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let pong = json_channel(
+        let pong = add_json_channel(
+            &mut w,
             "/inlock/pong",
             "inlock.Pong",
             serde_json::to_vec(&json!({"type": "integer"})).unwrap_or_default(),
         )
         .map_err(m)?;
-        let ros_sid = w
-            .add_schema(
-                ros2::POSE_SCHEMA_NAME,
-                "ros2msg",
-                ros2::POSE_SCHEMA.as_bytes(),
-            )
-            .map_err(m)?;
-        let pose = w
-            .add_channel(ros_sid, TOPIC_POSE, "cdr", &none)
-            .map_err(m)?;
-        let mut json_channel = |topic: &str,
-                                title: &str,
-                                schema: Vec<u8>|
-         -> std::result::Result<u16, mcap::McapError> {
-            let sid = w.add_schema(title, "jsonschema", &schema)?;
-            w.add_channel(sid, topic, "json", &none)
-        };
-        let ground_truth = json_channel(
+        let ros_sid =
+            add_ros2_schema(&mut w, ros2::POSE_SCHEMA_NAME, ros2::POSE_SCHEMA).map_err(m)?;
+        let pose = add_cdr_channel(&mut w, ros_sid, TOPIC_POSE).map_err(m)?;
+        let ground_truth = add_json_channel(
+            &mut w,
             TOPIC_GROUND_TRUTH,
             "inlock.GroundTruth",
             object(
@@ -508,7 +523,8 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let rejected = json_channel(
+        let rejected = add_json_channel(
+            &mut w,
             TOPIC_REJECTED,
             "inlock.Rejected",
             object(
@@ -523,7 +539,8 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let link = json_channel(
+        let link = add_json_channel(
+            &mut w,
             TOPIC_LINK,
             "inlock.LinkEvent",
             object(
@@ -537,25 +554,22 @@ impl RecordingWriter {
             ),
         )
         .map_err(m)?;
-        let replay_estimate = json_channel(
+        let replay_estimate = add_json_channel(
+            &mut w,
             TOPIC_REPLAY_ESTIMATE,
             "inlock.ReplayEstimate",
             estimate_schema("inlock.ReplayEstimate"),
         )
         .map_err(m)?;
-        let replay_pose = w
-            .add_channel(ros_sid, TOPIC_REPLAY_POSE, "cdr", &none)
-            .map_err(m)?;
-        let stamped_sid = w
-            .add_schema(
-                ros2::POSE_STAMPED_SCHEMA_NAME,
-                "ros2msg",
-                ros2::POSE_STAMPED_SCHEMA.as_bytes(),
-            )
-            .map_err(m)?;
-        let ground_truth_pose = w
-            .add_channel(stamped_sid, TOPIC_GROUND_TRUTH_POSE, "cdr", &none)
-            .map_err(m)?;
+        let replay_pose = add_cdr_channel(&mut w, ros_sid, TOPIC_REPLAY_POSE).map_err(m)?;
+        let stamped_sid = add_ros2_schema(
+            &mut w,
+            ros2::POSE_STAMPED_SCHEMA_NAME,
+            ros2::POSE_STAMPED_SCHEMA,
+        )
+        .map_err(m)?;
+        let ground_truth_pose =
+            add_cdr_channel(&mut w, stamped_sid, TOPIC_GROUND_TRUTH_POSE).map_err(m)?;
         let ch = Channels {
             raw,
             hello,

@@ -12,71 +12,62 @@ pub const POSE_SCHEMA_NAME: &str = "geometry_msgs/msg/PoseWithCovarianceStamped"
 /// REP 103/105 fixed world frame the estimates are expressed in.
 pub const WORLD_FRAME_ID: &str = "map";
 
+/// Separator line between a `ros2msg` definition and each of its dependencies.
+macro_rules! dependency {
+    ($name:literal, $text:literal) => {
+        concat!("================================================================================\nMSG: ", $name, "\n", $text)
+    };
+}
+
+/// The dependencies both pose messages share: the header (with its time) and the pose.
+macro_rules! header_dependencies {
+    () => {
+        concat!(
+            dependency!(
+                "std_msgs/Header",
+                "builtin_interfaces/Time stamp\nstring frame_id\n"
+            ),
+            dependency!("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n"),
+        )
+    };
+}
+macro_rules! pose_dependencies {
+    () => {
+        concat!(
+            dependency!(
+                "geometry_msgs/Pose",
+                "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"
+            ),
+            dependency!("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
+            dependency!(
+                "geometry_msgs/Quaternion",
+                "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+            ),
+        )
+    };
+}
+
 /// The `ros2msg` schema text: the message definition, then each dependency after a separator
 /// line and `MSG: package/Type`, the form `ros2 bag` and Foxglove write.
-pub const POSE_SCHEMA: &str = "\
-std_msgs/Header header
-geometry_msgs/PoseWithCovariance pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/PoseWithCovariance
-geometry_msgs/Pose pose
-float64[36] covariance
-================================================================================
-MSG: geometry_msgs/Pose
-geometry_msgs/Point position
-geometry_msgs/Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-";
+pub const POSE_SCHEMA: &str = concat!(
+    "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n",
+    header_dependencies!(),
+    dependency!(
+        "geometry_msgs/PoseWithCovariance",
+        "geometry_msgs/Pose pose\nfloat64[36] covariance\n"
+    ),
+    pose_dependencies!(),
+);
 
 /// Schema name of the ground-truth pose.
 pub const POSE_STAMPED_SCHEMA_NAME: &str = "geometry_msgs/msg/PoseStamped";
 
 /// The `ros2msg` schema text of `geometry_msgs/msg/PoseStamped`.
-pub const POSE_STAMPED_SCHEMA: &str = "\
-std_msgs/Header header
-geometry_msgs/Pose pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Pose
-geometry_msgs/Point position
-geometry_msgs/Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-";
+pub const POSE_STAMPED_SCHEMA: &str = concat!(
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
+    header_dependencies!(),
+    pose_dependencies!(),
+);
 
 /// Little-endian CDR writer with alignment relative to the encapsulation header's end.
 #[derive(Debug, Default)]
@@ -120,6 +111,17 @@ impl Cdr {
         self.u32(((t_us % 1_000_000) * 1000) as u32);
         self.string(WORLD_FRAME_ID);
     }
+    /// `geometry_msgs/Pose`: the position, then the quaternion in ROS's order (x, y, z, w) from
+    /// our `[w, x, y, z]`.
+    fn pose(&mut self, position_m: [f64; 3], q_wxyz: [f64; 4]) {
+        for p in position_m {
+            self.f64(p);
+        }
+        let [qw, qx, qy, qz] = q_wxyz;
+        for q in [qx, qy, qz, qw] {
+            self.f64(q);
+        }
+    }
 }
 
 /// CDR bytes of a `PoseStamped` (frame `map`) at device time `t_us` for a body → world pose
@@ -127,13 +129,7 @@ impl Cdr {
 pub fn pose_stamped(t_us: u64, position_m: [f64; 3], q_wxyz: [f64; 4]) -> Vec<u8> {
     let mut w = Cdr::new();
     w.header(t_us);
-    for p in position_m {
-        w.f64(p);
-    }
-    let [qw, qx, qy, qz] = q_wxyz;
-    for q in [qx, qy, qz, qw] {
-        w.f64(q);
-    }
+    w.pose(position_m, q_wxyz);
     w.buf
 }
 
@@ -155,14 +151,7 @@ pub fn pose_covariance(e: &EstimateMsg) -> [f64; 36] {
 pub fn pose_with_covariance_stamped(e: &EstimateMsg) -> Vec<u8> {
     let mut w = Cdr::new();
     w.header(e.t_us);
-    for p in e.position_m {
-        w.f64(f64::from(p));
-    }
-    // ROS quaternions are (x, y, z, w); ours are [w, x, y, z].
-    let [qw, qx, qy, qz] = e.q_wxyz;
-    for q in [qx, qy, qz, qw] {
-        w.f64(f64::from(q));
-    }
+    w.pose(e.position_m.map(f64::from), e.q_wxyz.map(f64::from));
     for v in pose_covariance(e) {
         w.f64(v);
     }

@@ -216,11 +216,9 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                         f.slot_end_us,
                     )));
                 }
-                let t0 = board.now_us();
-                let mut est = self.filter.push_optical(&f.frame);
-                let t1 = board.now_us();
-                self.steps
-                    .record(t1.saturating_sub(t0).min(u64::from(u32::MAX)) as u32);
+                let (mut est, t1) = timed(board, &mut self.steps, || {
+                    self.filter.push_optical(&f.frame)
+                });
                 // A frame processed more than a slot after it closed held up the next one.
                 if t1.saturating_sub(slot.end_us) > SLOT_US {
                     self.health.overran(1);
@@ -236,11 +234,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
             match board.read_imu(due_us) {
                 Ok(sample) => {
                     self.health.imu_ok();
-                    let t0 = board.now_us();
-                    self.filter.push_imu(&sample);
-                    let t1 = board.now_us();
-                    self.steps
-                        .record(t1.saturating_sub(t0).min(u64::from(u32::MAX)) as u32);
+                    timed(board, &mut self.steps, || self.filter.push_imu(&sample));
                     if self.streaming {
                         self.link.send(DeviceMsg::Imu(Imu::from(sample)));
                     }
@@ -298,6 +292,16 @@ impl<F: Filter, S: ByteSink> App<F, S> {
     }
 }
 
+/// Runs one estimator step, records its duration (µs, saturated to `u32`) in `steps`, and returns
+/// its result with the time it ended.
+fn timed<R>(board: &mut impl Board, steps: &mut StepStats, step: impl FnOnce() -> R) -> (R, u64) {
+    let t0 = board.now_us();
+    let r = step();
+    let t1 = board.now_us();
+    steps.record(t1.saturating_sub(t0).min(u64::from(u32::MAX)) as u32);
+    (r, t1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -305,8 +309,9 @@ mod tests {
     use inlock_wire::{Frame, HostMsg};
     use std::collections::VecDeque;
 
+    /// A sink that keeps every byte (shared with the `with_core` tests).
     #[derive(Debug, Default)]
-    struct Sink(Vec<u8>);
+    pub(super) struct Sink(pub(super) Vec<u8>);
     impl ByteSink for Sink {
         fn push_all(&mut self, b: &[u8]) -> bool {
             self.0.extend_from_slice(b);
@@ -611,14 +616,7 @@ mod with_core {
     use crate::hw::{CoreFilter, config_hash};
     use inlock_core::{Calibration, Config};
 
-    #[derive(Debug, Default)]
-    struct Sink(Vec<u8>);
-    impl ByteSink for Sink {
-        fn push_all(&mut self, b: &[u8]) -> bool {
-            self.0.extend_from_slice(b);
-            true
-        }
-    }
+    use super::tests::Sink;
 
     #[test]
     fn set_config_round_trips_and_changes_the_hello_hash() {

@@ -105,6 +105,22 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Simulate a calibration run and fit both calibrations from it: the paper's curves and
+    /// full mode's physical model (the `model` table `--mode full` needs).
+    CalibrateBoth {
+        /// Calibration scenario.
+        #[arg(long, default_value = "data/scenarios/calibration.toml")]
+        scenario: PathBuf,
+        /// Seed of the calibration run.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Scenario overrides `KEY=VALUE`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output calibration TOML.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Calibrate on one run and evaluate paper mode on another (different seed and trajectory),
     /// and compare the standard deviations with the paper's (±30 % band).
     PaperTable {
@@ -451,6 +467,35 @@ fn main() -> Result<()> {
             } else {
                 print!("{}", m.table());
             }
+        }
+        Cmd::CalibrateBoth {
+            scenario,
+            seed,
+            set,
+            out,
+        } => {
+            let sc = Scenario::load(&scenario, &set)
+                .with_context(|| format!("loading {}", scenario.display()))?;
+            let cal = inlock_sim::compare::calibrate_both(&sc, seed)
+                .with_context(|| format!("{}: calibration", scenario.display()))?;
+            let mut text = String::new();
+            text.push_str(
+                "# InLock calibration: paper-mode curves and full mode's physical model
+",
+            );
+            text.push_str(&format!(
+                "# fitted by: inlock-sim calibrate-both --scenario {} --seed {seed}{}\n",
+                scenario.display(),
+                set.iter()
+                    .map(|s| format!(" --set {s}"))
+                    .collect::<String>()
+            ));
+            text.push_str(
+                &cal.to_toml_string()
+                    .with_context(|| format!("{}: writing the calibration", out.display()))?,
+            );
+            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            println!("{}: written", out.display());
         }
         Cmd::PaperTable {
             scenario,

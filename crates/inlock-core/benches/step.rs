@@ -1,7 +1,8 @@
 //! One optical step of paper mode with its three IMU samples (the firmware's 33 Hz frame with
 //! a 100 Hz IMU), on the host. Baselines measured in the same run: the paper-mode step with
 //! the full Jacobian (eq. 57, sequential rows) and the complementary filter alone (3 IMU
-//! samples); the summary prints the ratios.
+//! samples); the summary prints the ratios. Also `Estimator::last_update` (the innovation / NIS
+//! report, evaluated on demand after the step) against the step it reports on.
 //!
 //! `cargo bench -p inlock-core --bench step`
 
@@ -87,6 +88,14 @@ fn bench(c: &mut Criterion) {
     });
     let mut cf = Bench::new(Jacobian::Paper);
     g.bench_function("3imu-only", |b| b.iter(|| cf.imu()));
+    let report = Bench::new(Jacobian::Paper);
+    assert!(
+        report.est.last_update().is_some(),
+        "the bench's steps update"
+    );
+    g.bench_function("last_update", |b| {
+        b.iter(|| black_box(report.est.last_update()))
+    });
     g.finish();
 }
 
@@ -124,6 +133,9 @@ fn main() {
         black_box(full.step());
     });
     let t_cf = median_ns(n, || cf.imu());
+    let t_report = median_ns(n, || {
+        black_box(paper.est.last_update());
+    });
     println!("\nsummary (median of 7 × {n} steps, this machine, this run):");
     println!("  paper-mode step (1 optical + 3 IMU), paper Jacobian: {t_paper:8.1} ns");
     println!(
@@ -133,5 +145,9 @@ fn main() {
     println!(
         "  complementary filter alone, 3 IMU samples:           {t_cf:8.1} ns  (step/CF = {:.2})",
         t_paper / t_cf
+    );
+    println!(
+        "  last_update() after a step (6 rows, NIS):           {t_report:8.1} ns  (report/step = {:.2})",
+        t_report / t_paper
     );
 }

@@ -14,6 +14,8 @@
 //! that is non-zero in `x, y, z, yaw` only, applied sequentially with the symmetric update.
 #![allow(non_snake_case)]
 
+use super::model::fmul;
+
 /// State dimension.
 pub const N: usize = 9;
 /// State indices.
@@ -76,20 +78,21 @@ impl Ekf {
     ///
     /// `A = F P` row by row, then only the upper triangle of `B = A Fᵀ` (column `c` of `B` is
     /// column `c` of `A` plus `g · A[:, k]` for every entry `(c, k, g)`), mirrored: the result is
-    /// exactly symmetric and costs about half of the dense product.
+    /// exactly symmetric and costs about half of the dense product. Products by [`fmul`] (the
+    /// IEEE product, inlined: cheaper than the soft-float call on the MCU).
     pub fn propagate(&mut self, g: &[GEntry], q: &[f32; N]) {
         let mut A = self.P;
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
             for c in 0..N {
-                A[i][c] += e.g * self.P[k][c];
+                A[i][c] += fmul(e.g, self.P[k][c]);
             }
         }
         let mut B = A;
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
             for r in 0..=i {
-                B[r][i] += e.g * A[r][k];
+                B[r][i] += fmul(e.g, A[r][k]);
             }
         }
         for r in 0..N {
@@ -104,6 +107,13 @@ impl Ekf {
     /// Scalar update with innovation `nu`, Jacobian row over `(x, y, z, yaw)` = `h`, `1` for
     /// the common log gain `c` (it enters every log amplitude with unit weight) and `h_off` for
     /// the offset state `i_off` of the channel's photodiode, variance `r`, gated at `nu² / S > gate`.
+    ///
+    /// Cost on the soft-float MCU, where it dominates a frame: `P hᵀ` from the six non-zeros of
+    /// the row (five with `h_off = 0`, which also leaves untouched the rows of `P hᵀ` that are
+    /// exactly zero: the offset states before they are learnt), one division, and the upper
+    /// triangle of the symmetric rank-1 downdate, mirrored. Products by [`fmul`] (the IEEE
+    /// product inlined), tests by integer compares on the bit patterns: the same bits as the
+    /// plain expressions, for about two thirds of their cost.
     pub fn update_ln(
         &mut self,
         nu: f32,
@@ -113,43 +123,65 @@ impl Ekf {
         r: f32,
         gate: f32,
     ) -> Update {
+        use crate::quat::{bits, gt, gt_finite, opaque};
         let i_off = i_off.min(N - 1);
+        let use_off = bits(h_off) << 1 != 0;
         let mut pht = [0.0f32; N];
         for (row, out) in self.P.iter().zip(pht.iter_mut()) {
-            *out = row[0] * h[0]
-                + row[1] * h[1]
-                + row[2] * h[2]
-                + row[3] * h[3]
-                + row[IC]
-                + row[i_off] * h_off;
+            let p = fmul(row[0], h[0])
+                + fmul(row[1], h[1])
+                + fmul(row[2], h[2])
+                + fmul(row[3], h[3])
+                + row[IC];
+            *out = if use_off {
+                p + fmul(row[i_off], opaque(h_off))
+            } else {
+                p
+            };
         }
-        let s = h[0] * pht[0]
-            + h[1] * pht[1]
-            + h[2] * pht[2]
-            + h[3] * pht[3]
-            + pht[IC]
-            + h_off * pht[i_off]
-            + r;
-        if !(s > 0.0) || !s.is_finite() {
+        let s = fmul(h[0], pht[0])
+            + fmul(h[1], pht[1])
+            + fmul(h[2], pht[2])
+            + fmul(h[3], pht[3])
+            + pht[IC];
+        let s = if use_off {
+            s + fmul(opaque(h_off), pht[i_off])
+        } else {
+            s
+        };
+        let s = s + r;
+        if !gt_finite(s, 0.0) {
             return Update::Degenerate;
         }
         let inv_s = 1.0 / s;
-        if nu * nu * inv_s > gate {
+        if gt(fmul(fmul(nu, nu), inv_s), gate) {
             return Update::Gated;
         }
-        let a = nu * inv_s;
-        for i in 0..N {
-            self.x[i] += pht[i] * a;
+        let a = fmul(nu, inv_s);
+        // Rows of P hᵀ that are exactly zero change neither the state nor P.
+        let mut live = [false; N];
+        for (l, p) in live.iter_mut().zip(pht.iter()) {
+            *l = bits(*p) << 1 != 0;
         }
         for i in 0..N {
-            let ki = pht[i] * inv_s;
-            let d = self.P[i][i] - ki * pht[i];
+            if live[i] {
+                self.x[i] += fmul(pht[i], a);
+            }
+        }
+        for i in 0..N {
+            if !live[i] {
+                continue;
+            }
+            let ki = fmul(pht[i], inv_s);
+            let d = self.P[i][i] - fmul(ki, pht[i]);
             // Round-off must never make a variance non-positive.
-            self.P[i][i] = if d > 1e-12 { d } else { 1e-12 };
+            self.P[i][i] = if gt(d, 1e-12) { d } else { 1e-12 };
             for j in (i + 1)..N {
-                let v = self.P[i][j] - ki * pht[j];
-                self.P[i][j] = v;
-                self.P[j][i] = v;
+                if live[j] {
+                    let v = self.P[i][j] - fmul(ki, pht[j]);
+                    self.P[i][j] = v;
+                    self.P[j][i] = v;
+                }
             }
         }
         Update::Used

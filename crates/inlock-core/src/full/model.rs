@@ -134,6 +134,12 @@ fn dot<T: Real>(a: [T; 3], b: [T; 3]) -> T {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// `a · b` in f32 with the inlined IEEE product [`fmul`] (same bits as [`dot`]).
+#[inline(always)]
+fn dot32(a: [f32; 3], b: [f32; 3]) -> f32 {
+    fmul(a[0], b[0]) + fmul(a[1], b[1]) + fmul(a[2], b[2])
+}
+
 /// Rotation matrix (body → world) of a unit quaternion `[w, x, y, z]`, row-major.
 pub fn rotation<T: Real>(q: [T; 4]) -> [[T; 3]; 3] {
     let [w, x, y, z] = q;
@@ -276,8 +282,43 @@ impl ChannelJac {
     /// `ln(v) - ln V_pred` for an offset-corrected amplitude `v > 0` (one logarithm, by
     /// [`ln_approx`]).
     pub fn residual(&self, v: f32) -> f32 {
-        ln_approx(v * self.inv_geo) - self.expo
+        ln_approx(fmul(v, self.inv_geo)) - self.expo
     }
+}
+
+/// `a * b`, exactly as IEEE-754 (round to nearest, ties to even) — the same bits as the
+/// hardware or soft-float multiplication — by integer operations inlined at the call site: on
+/// the soft-float Cortex-M4 the library call `__aeabi_fmul` costs ~47 instructions, this fast
+/// path ~30 (one `umull`). Operands that are zero, subnormal, infinite or NaN, and results that
+/// underflow, take the ordinary multiplication (an overflow rounds to infinity here as there).
+/// Checked bit for bit against the native multiplication in the unit tests.
+#[inline(always)]
+pub fn fmul(a: f32, b: f32) -> f32 {
+    // Plain `to_bits` (no black box, which would cost a store and a load per operand): these
+    // range tests stay integer compares (checked in the disassembly).
+    let (x, y) = (a.to_bits(), b.to_bits());
+    // Both operands normal and finite: twice the bits, less the smallest normal's, below 254
+    // binades.
+    if (x << 1).wrapping_sub(1 << 24) < 254 << 24 && (y << 1).wrapping_sub(1 << 24) < 254 << 24 {
+        let (ex, ey) = ((x >> 23) & 0xff, (y >> 23) & 0xff);
+        // Significands with the implicit bit at bit 31: the product is in [2^62, 2^64).
+        let mx = (x << 8) | 0x8000_0000;
+        let my = (y << 8) | 0x8000_0000;
+        let p = u64::from(mx) * u64::from(my);
+        // High word with the low word folded into a sticky bit.
+        let mut hi = (p >> 32) as u32 | u32::from(p as u32 != 0);
+        let top = hi >> 31;
+        hi <<= 1 - top;
+        // Biased exponent of the result minus one (the implicit bit of `m` adds it back).
+        let eb = (ex + ey + top).wrapping_sub(128);
+        let m = hi >> 8;
+        // Round to nearest even on the 8 bits below the significand.
+        let m = m + (((hi & 0xff) + (m & 1) + 0x7f) >> 8);
+        if eb <= 253 {
+            return f32::from_bits(((x ^ y) & 0x8000_0000) | ((eb << 23) + m));
+        }
+    }
+    a * crate::quat::opaque(b)
 }
 
 /// `ln 2` split for `e · ln 2`: the high part has 8 trailing zero bits, so `e · LN2_HI` is exact
@@ -314,14 +355,14 @@ pub fn ln_approx(x: f32) -> f32 {
     let m = f32::from_bits(mb);
     // m - 1 is exact (Sterbenz).
     let t = (m - 1.0) / (m + 1.0);
-    let t2 = t * t;
-    let p = t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0)));
-    let ln_m = crate::quat::twice(t + t * p);
+    let t2 = fmul(t, t);
+    let p = fmul(t2, 1.0 / 3.0 + fmul(t2, 1.0 / 5.0 + fmul(t2, 1.0 / 7.0)));
+    let ln_m = crate::quat::twice(t + fmul(t, p));
     if e == 0 {
         return ln_m;
     }
     let ef = e as f32;
-    ef * LN2_HI + (ef * LN2_LO + ln_m)
+    fmul(ef, LN2_HI) + (fmul(ef, LN2_LO) + ln_m)
 }
 
 /// Largest `w = 1 - cos theta` the series of [`theta2_series`] covers (theta ≤ 1.047 rad).
@@ -348,8 +389,11 @@ const TH2_D: [f32; 4] = [1.999_956_1, 0.669_376_7, 0.241_057, 0.187_523_57];
 pub fn theta2_series(w: f32) -> (f32, f32) {
     let c = &TH2_C;
     let d = &TH2_D;
-    let f = w * (c[0] + w * (c[1] + w * (c[2] + w * (c[3] + w * c[4]))));
-    let df = d[0] + w * (d[1] + w * (d[2] + w * d[3]));
+    let f = fmul(
+        w,
+        c[0] + fmul(w, c[1] + fmul(w, c[2] + fmul(w, c[3] + fmul(w, c[4])))),
+    );
+    let df = d[0] + fmul(w, d[1] + fmul(w, d[2] + fmul(w, d[3])));
     (f, df)
 }
 
@@ -397,39 +441,39 @@ pub fn ln_amplitude_jac(
         add_nz(pd[1], -lp[1]),
         add_nz(pd[2], -lp[2]),
     ];
-    let d2 = dot(d, d);
-    let md = -dot(normal, d);
+    let d2 = dot32(d, d);
+    let md = -dot32(normal, d);
     if !(gt_finite(d2, 1e-6) && gt_finite(md, 0.0)) {
         return None;
     }
     let dd = libm::sqrtf(d2);
     // One division for both inverses.
-    let inv = 1.0 / (md * dd);
-    let inv_md = inv * dd;
-    let inv_dd = inv * md;
-    let inv_d2 = inv_dd * inv_dd;
+    let inv = 1.0 / fmul(md, dd);
+    let inv_md = fmul(inv, dd);
+    let inv_dd = fmul(inv, md);
+    let inv_d2 = fmul(inv_dd, inv_dd);
     let ax = led.axis;
-    let ad = add_nz(ax[2] * d[2], lin2(d[0], ax[0], d[1], ax[1]));
-    let u = (ad * inv_dd).clamp(-1.0, 1.0);
+    let ad = add_nz(fmul(ax[2], d[2]), lin2(d[0], ax[0], d[1], ax[1]));
+    let u = fmul(ad, inv_dd).clamp(-1.0, 1.0);
     let (th2, dth2_dw) = theta2(u);
-    let expo = led.ln_gamma + ln_gain_pd - led.k * th2;
-    let inv_geo = d2 * dd * inv_md;
+    let expo = led.ln_gamma + ln_gain_pd - fmul(led.k, th2);
+    let inv_geo = fmul(fmul(d2, dd), inv_md);
     // d(-k th²)/dd = k (d th²/dw) (axis - u d / D) / D; d ln(-m·d)/dd = -m / (-m·d);
     // d(-1.5 ln D²)/dd = -3 d / D².
-    let c_th = led.k * dth2_dw * inv_dd;
-    let alpha = c_th * u * inv_dd + 3.0 * inv_d2;
+    let c_th = fmul(fmul(led.k, dth2_dw), inv_dd);
+    let alpha = fmul(fmul(c_th, u), inv_dd) + fmul(3.0, inv_d2);
     let mut g = [0.0f32; 3];
     for a in 0..3 {
-        let t = alpha * d[a] + normal[a] * inv_md;
+        let t = fmul(alpha, d[a]) + fmul(normal[a], inv_md);
         g[a] = if bits(ax[a]) << 1 == 0 {
             -t
         } else {
-            c_th * opaque(ax[a]) - t
+            fmul(c_th, opaque(ax[a])) - t
         };
     }
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
     let d_yaw = add_nz(
-        (d[0] * normal[1] - d[1] * normal[0]) * inv_md,
+        fmul(fmul(d[0], normal[1]) - fmul(d[1], normal[0]), inv_md),
         lin2(g[1], lever[0], -g[0], lever[1]),
     );
     if !(finite(expo)
@@ -480,9 +524,68 @@ mod approx_tests {
         assert!(worst > 0.0);
         // Outside the fast path: libm's answers exactly.
         for v in [0.0f32, -1.0, f32::INFINITY, f32::NAN, 1e-40] {
-            assert_eq!(ln_approx(v).to_bits(), libm::logf(v).to_bits());
+            let (got, want) = (ln_approx(v), libm::logf(v));
+            // NaN payloads may differ between a run-time and a constant-folded libm call.
+            assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()));
         }
         assert_eq!(ln_approx(1.0), 0.0);
+    }
+
+    #[test]
+    fn fmul_is_the_ieee_product() {
+        // xorshift: deterministic pseudo-random bit patterns over every exponent.
+        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            st
+        };
+        let check = |a: f32, b: f32| {
+            let (got, want) = (fmul(a, b), a * b);
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "{a:e} * {b:e}: {got:e} vs {want:e}"
+            );
+        };
+        for _ in 0..2_000_000 {
+            let r = next();
+            check(f32::from_bits(r as u32), f32::from_bits((r >> 32) as u32));
+        }
+        // Exponents whose sum lands at the underflow or overflow limit, and significands with
+        // few bits (exact products and ties).
+        for _ in 0..1_000_000 {
+            let r = next();
+            let ea = (r as u32 >> 8) % 254 + 1;
+            let target = if r & 1 == 0 { 126 } else { 380 } + (r >> 40) as u32 % 5;
+            let Some(eb) = target.checked_sub(ea).filter(|e| (1..=254).contains(e)) else {
+                continue;
+            };
+            let ma = (r >> 9) as u32 & 0x7f_ffff;
+            let mb = (r >> 33) as u32 & if r & 2 == 0 { 0x7f_ffff } else { 0x7f_0000 };
+            let sa = (r as u32) & 0x8000_0000;
+            check(
+                f32::from_bits(sa | (ea << 23) | ma),
+                f32::from_bits((eb << 23) | mb),
+            );
+        }
+        for (a, b) in [
+            (1.5f32, 1.5f32),
+            (f32::MAX, 1.0),
+            (f32::MAX, 1.000_000_1),
+            (f32::MIN_POSITIVE, 0.5),
+            (f32::MIN_POSITIVE, 1.0),
+            (f32::MIN_POSITIVE, 1.999_999_9),
+            (1.0 + f32::EPSILON, 1.0 + f32::EPSILON),
+            (0.0, 3.0),
+            (-0.0, 3.0),
+            (f32::INFINITY, 0.5),
+            (f32::NAN, 1.0),
+            (1e-40, 1e10),
+        ] {
+            check(a, b);
+            check(-a, b);
+        }
     }
 
     #[test]

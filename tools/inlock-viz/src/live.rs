@@ -4,10 +4,15 @@
 //! The serial link is wrapped in a tee: every byte the recorder reads is also sent to a second
 //! thread, which splits it into frames with its own `FrameReader` and logs the device's
 //! estimates row by row. The plain `inlock` binary stays free of Rerun.
+//!
+//! With `--calibration`, that thread also runs a host mirror of the device's estimator on the
+//! streamed IMU samples and optical frames (paper mode is bit-identical on host and device) and
+//! plots the mirror's `last_update` (NIS, row innovations) with each device estimate of the same
+//! frame time: the device itself sends estimates, not its filter's innovations.
 
 use crate::{SinkArgs, open_stream};
 use anyhow::{Context, Result};
-use inlock_core::{Calibration, Config, Estimate, OpticalFrame};
+use inlock_core::{Calibration, Config, Estimate, Estimator, ImuSample, OpticalFrame};
 use inlock_host::record::{Link, RecordOptions, SerialLink, record};
 use inlock_host::{Event, FrameReader, RecordingMeta, RecordingWriter};
 use inlock_viz::{APP_ID, LogOptions, ReplayFrame, RowLogger};
@@ -40,7 +45,8 @@ pub struct LiveArgs {
     /// paper's.
     #[arg(long, value_name = "CONFIG.toml")]
     pub config: Option<PathBuf>,
-    /// Calibration the device runs (stored in the recording's metadata).
+    /// Calibration the device runs (stored in the recording's metadata; also runs the host
+    /// mirror whose update report is plotted).
     #[arg(long, value_name = "CALIBRATION.toml")]
     pub calibration: Option<PathBuf>,
     /// Stop after this many seconds (default: until Ctrl-C).
@@ -142,8 +148,12 @@ pub struct LiveLogger {
     rows: RowLogger,
     last_optical: Option<OpticalFrame>,
     t0_us: Option<u64>,
+    /// Host mirror of the device's estimator, for the update report.
+    mirror: Option<Estimator>,
     /// Rows logged.
     pub frames: u64,
+    /// Rows logged with the mirror's update report.
+    pub reported: u64,
 }
 
 impl LiveLogger {
@@ -155,17 +165,37 @@ impl LiveLogger {
             rows: RowLogger::new(scene, opts),
             last_optical: None,
             t0_us: None,
+            mirror: None,
             frames: 0,
+            reported: 0,
         }
+    }
+
+    /// Also runs a host mirror of the device's estimator with `cal` (and the logger's
+    /// configuration) and plots its update report.
+    pub fn with_mirror(
+        mut self,
+        cal: &Calibration,
+    ) -> Result<Self, inlock_core::estimator::EstimatorError> {
+        self.mirror = Some(Estimator::try_new(&self.cfg, cal)?);
+        Ok(self)
     }
 
     /// Handles one device message.
     pub fn handle(&mut self, rec: &RecordingStream, msg: &DeviceMsg) -> Result<()> {
         match msg {
+            DeviceMsg::Imu(m) => {
+                if let Some(est) = self.mirror.as_mut() {
+                    est.push_imu(&ImuSample::from(*m));
+                }
+            }
             DeviceMsg::Optical(o) => {
                 let f = OpticalFrame::from(*o);
                 self.t0_us.get_or_insert(f.t_us);
                 self.last_optical = Some(f);
+                if let Some(est) = self.mirror.as_mut() {
+                    est.push_optical(&f);
+                }
             }
             DeviceMsg::Estimate(m) => {
                 let e = Estimate::from(*m);
@@ -176,6 +206,14 @@ impl LiveLogger {
                     .map(|o| (o.amplitude_v, o.led_count))
                     .unwrap_or(([[f32::NAN; 3]; 3], self.cfg.beacon.led_count() as u8));
                 let innovation = inlock_viz::replay::model_innovation(&self.cfg, &e, &amplitude_v);
+                // The mirror's report of this frame (it saw the same optical frame just before).
+                let report = self
+                    .mirror
+                    .as_ref()
+                    .and_then(|m| m.last_update())
+                    .filter(|r| r.t_us == e.t_us);
+                self.reported += u64::from(report.is_some());
+                let (nis, nis_dof, update_rows) = inlock_viz::frame::update_fields(report.as_ref());
                 let frame = ReplayFrame {
                     t_s: e.t_us.saturating_sub(t0) as f64 * 1e-6,
                     estimate: Some(e),
@@ -183,10 +221,9 @@ impl LiveLogger {
                     amplitude_v,
                     led_count,
                     innovation,
-                    // The device sends estimates, not its filter's innovations.
-                    nis: None,
-                    nis_dof: 0,
-                    update_rows: None,
+                    nis,
+                    nis_dof,
+                    update_rows,
                 };
                 self.rows.log(rec, &frame)?;
                 self.frames += 1;
@@ -263,6 +300,14 @@ fn run_with<L: Link>(args: &LiveArgs, link: L, reconnect: bool) -> Result<()> {
         rays: !args.no_rays,
     };
     let (cfg, config_toml, calibration_toml) = load_setup(args)?;
+    let mirror_cal = if calibration_toml.trim().is_empty() {
+        None
+    } else {
+        Some(
+            Calibration::from_toml_str(&calibration_toml, "--calibration")
+                .context("parsing the calibration for the host mirror")?,
+        )
+    };
     let out = args.record.clone().unwrap_or_else(default_record_path);
     let name = link.name();
     let meta = RecordingMeta {
@@ -282,13 +327,18 @@ fn run_with<L: Link>(args: &LiveArgs, link: L, reconnect: bool) -> Result<()> {
 
     let (tx, rx) = mpsc::channel();
     let viewer_rec = rec.clone();
-    let viewer = std::thread::spawn(move || -> Result<u64> {
+    let viewer = std::thread::spawn(move || -> Result<(u64, u64)> {
         let mut reader = FrameReader::new(ChannelReader {
             rx,
             pending: Vec::new(),
             pos: 0,
         });
         let mut live = LiveLogger::new(cfg, opts);
+        if let Some(cal) = &mirror_cal {
+            live = live
+                .with_mirror(cal)
+                .context("building the host mirror of the estimator")?;
+        }
         loop {
             match reader.next_event() {
                 Ok(Event::Frame { frame, .. }) => live.handle(&viewer_rec, &frame.msg)?,
@@ -297,7 +347,7 @@ fn run_with<L: Link>(args: &LiveArgs, link: L, reconnect: bool) -> Result<()> {
                 Err(e) => return Err(e).context("reading the tee of the device stream"),
             }
         }
-        Ok(live.frames)
+        Ok((live.frames, live.reported))
     });
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -331,13 +381,13 @@ fn run_with<L: Link>(args: &LiveArgs, link: L, reconnect: bool) -> Result<()> {
     eprintln!();
     drop(link); // closes the tee: the viewer thread drains what is left and ends
     let path = writer.finish().context("closing the recording")?;
-    let frames = viewer
+    let (frames, reported) = viewer
         .join()
         .map_err(|_| anyhow::anyhow!("the viewer thread panicked"))??;
     let (reason, stats) = result.context("recording")?;
     finish_stream(rec, &args.sink)?;
     eprintln!(
-        "live: stopped ({reason:?}); {}; {frames} estimates streamed; recording {}",
+        "live: stopped ({reason:?}); {}; {frames} estimates streamed ({reported} with the host mirror's update report); recording {}",
         stats.summary(),
         path.display()
     );

@@ -122,6 +122,43 @@ fn live_path_records_and_streams_the_demo_bytes() {
 }
 
 #[test]
+fn live_with_calibration_mirrors_the_estimator_and_reports_its_updates() {
+    // The demo's device estimates come from paper mode with the shipped simulator calibration:
+    // the host mirror, fed the same stream, reports an update for every estimate of a frame
+    // that updated the filter (all but the first few, before the filter exists).
+    let dir = tempfile::tempdir().unwrap();
+    let log = run_ok(
+        bin()
+            .arg("live")
+            .arg("--from-recording")
+            .arg(demo())
+            .arg("--calibration")
+            .arg(
+                PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                    .join("../../data/calibration/paper-sim.toml"),
+            )
+            .arg("--record")
+            .arg(dir.path().join("live.mcap"))
+            .arg("--save")
+            .arg(dir.path().join("live.rrd")),
+    );
+    let n_est = inlock_host::Recording::open(demo())
+        .unwrap()
+        .estimates()
+        .len();
+    let reported = log
+        .split("estimates streamed (")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse::<usize>().ok())
+        .unwrap_or_else(|| panic!("no mirror count in:\n{log}"));
+    assert!(
+        reported + 5 >= n_est && reported <= n_est,
+        "{reported} of {n_est} estimates with a report:\n{log}"
+    );
+}
+
+#[test]
 #[ignore = "needs INLOCK_RERUN (cargo xtask test provides it)"]
 fn rerun_verifies_replay_and_live_rrds() {
     let dir = tempfile::tempdir().unwrap();

@@ -22,6 +22,11 @@ pub struct ReplayArgs {
     /// Estimator mode.
     #[arg(long, default_value = "paper")]
     pub mode: String,
+    /// Calibration TOML instead of the recording's. Without it, `--mode full` falls back to
+    /// data/calibration/full-sim.toml when the recording's calibration has no `model` table
+    /// (inlock-viz says so).
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
     /// Save to this .rrd file instead of opening the viewer.
     #[arg(long, value_name = "OUT.rrd")]
     pub save: Option<PathBuf>,
@@ -47,8 +52,13 @@ fn display_available() -> bool {
         .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
 }
 
+/// Full mode's calibration when the recording's has no physical-model table.
+fn full_mode_fallback() -> PathBuf {
+    root().join("data/calibration/full-sim.toml")
+}
+
 /// `cargo run -p inlock-viz -- replay ...` with the common arguments.
-fn inlock_viz(recording: &Path, mode: &str) -> Command {
+fn inlock_viz(recording: &Path, args: &ReplayArgs) -> Command {
     let mut cmd = cargo();
     cmd.args([
         "run",
@@ -61,7 +71,16 @@ fn inlock_viz(recording: &Path, mode: &str) -> Command {
     ])
     .arg("replay")
     .arg(recording)
-    .args(["--mode", mode]);
+    .args(["--mode", &args.mode]);
+    match &args.calibration {
+        Some(c) => {
+            cmd.arg("--calibration").arg(c);
+        }
+        None if args.mode == "full" => {
+            cmd.arg("--model-fallback").arg(full_mode_fallback());
+        }
+        None => {}
+    }
     cmd
 }
 
@@ -115,7 +134,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if args.save.is_none() && args.screenshot.is_none() && display_available() {
         let tools = provision::python()?;
         analytics_off(&tools.rerun);
-        return sh(inlock_viz(&recording, &args.mode)
+        return sh(inlock_viz(&recording, args)
             .arg("--viewer")
             .arg(&tools.rerun));
     }
@@ -124,7 +143,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         .save
         .clone()
         .unwrap_or_else(|| root().join("target/replay").join(format!("{stem}.rrd")));
-    sh(inlock_viz(&recording, &args.mode).arg("--save").arg(&rrd))?;
+    sh(inlock_viz(&recording, args).arg("--save").arg(&rrd))?;
     match &args.screenshot {
         Some(png) => {
             let tools = provision::python()?;
@@ -271,6 +290,7 @@ pub fn test_steps() -> Vec<crate::test::Step> {
             run(&ReplayArgs {
                 recording: None,
                 mode: "paper".into(),
+                calibration: None,
                 save: Some(rrd.clone()),
                 screenshot: None,
             })?;
@@ -284,6 +304,7 @@ pub fn test_steps() -> Vec<crate::test::Step> {
             run(&ReplayArgs {
                 recording: None,
                 mode: "paper".into(),
+                calibration: None,
                 save: Some(rrd),
                 screenshot: Some(png.clone()),
             })?;

@@ -62,6 +62,10 @@ struct ReplayArgs {
     /// Use this calibration TOML instead of the recording's.
     #[arg(long, value_name = "CALIBRATION.toml")]
     calibration: Option<PathBuf>,
+    /// With `--mode full`: use this calibration when the recording's has no `model` table
+    /// (says so; `--calibration` takes precedence).
+    #[arg(long, value_name = "CALIBRATION.toml")]
+    model_fallback: Option<PathBuf>,
     /// Show the estimates stored in the recording instead of re-running the estimator.
     #[arg(long)]
     recorded_estimates: bool,
@@ -156,9 +160,13 @@ fn replay(args: &ReplayArgs) -> Result<()> {
             config: args.config.as_deref(),
             calibration: args.calibration.as_deref(),
             recorded_estimates: args.recorded_estimates,
+            model_fallback: args.model_fallback.as_deref(),
         };
         let replay = inlock_viz::replay::load(&source)
             .with_context(|| format!("replaying {}", path.display()))?;
+        for n in &replay.notes {
+            eprintln!("inlock-viz: {n}");
+        }
         (replay.scene, replay.frames, display_name(path))
     };
     let t_est = t0.elapsed();

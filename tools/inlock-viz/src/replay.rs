@@ -254,6 +254,9 @@ pub struct Source<'a> {
     pub calibration: Option<&'a Path>,
     /// Show the estimates recorded from the device instead of re-estimating.
     pub recorded_estimates: bool,
+    /// Calibration TOML for full mode when the recording's calibration has no `model` table
+    /// (used only then, and said in [`Replay::notes`]); `calibration` takes precedence.
+    pub model_fallback: Option<&'a Path>,
 }
 
 /// A loaded replay: the scene and one row per optical frame.
@@ -263,6 +266,8 @@ pub struct Replay {
     pub scene: Scene,
     /// Rows.
     pub frames: Vec<ReplayFrame>,
+    /// What the loader chose on its own (e.g. a fallback calibration), for the user.
+    pub notes: Vec<String>,
 }
 
 /// Why a replay could not be loaded.
@@ -352,7 +357,17 @@ pub fn setup_of(
 pub fn load(s: &Source<'_>) -> Result<Replay, ReplayError> {
     let name = s.recording.display().to_string();
     let rec = Recording::open(s.recording)?;
-    let (cfg, cal) = setup_of(&rec, &name, s.mode, s.config, s.calibration)?;
+    let (cfg, mut cal) = setup_of(&rec, &name, s.mode, s.config, s.calibration)?;
+    let mut notes = Vec::new();
+    if let (Mode::Full, None, None, Some(fallback)) =
+        (cfg.mode, &cal.model, s.calibration, s.model_fallback)
+    {
+        cal = Calibration::load(fallback)?;
+        notes.push(format!(
+            "{name}'s calibration has no `model` table (full mode needs one): using {}",
+            fallback.display()
+        ));
+    }
     let inputs = rec.inputs();
     let truth = truth_of(&rec);
     let recorded = s.recorded_estimates.then(|| rec.estimates());
@@ -363,6 +378,7 @@ pub fn load(s: &Source<'_>) -> Result<Replay, ReplayError> {
     Ok(Replay {
         scene: scene_from_config(&cfg),
         frames,
+        notes,
     })
 }
 
@@ -420,5 +436,6 @@ pub fn load_tiled(path: &Path, mode: &str, duration_s: f64) -> Result<Replay, Re
     Ok(Replay {
         scene: scene_from_config(&cfg),
         frames,
+        notes: Vec::new(),
     })
 }

@@ -122,6 +122,51 @@ fn live_path_records_and_streams_the_demo_bytes() {
 }
 
 #[test]
+fn full_mode_replay_falls_back_to_a_model_calibration() {
+    // The demo's calibration is paper mode's only: full mode refuses it, and takes the model
+    // fallback when one is given, saying so.
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin()
+        .arg("replay")
+        .arg(demo())
+        .args(["--mode", "full", "--save"])
+        .arg(dir.path().join("no.rrd"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model calibration"), "{err}");
+    let full_cal =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/calibration/full-sim.toml");
+    let log = run_ok(
+        bin()
+            .arg("replay")
+            .arg(demo())
+            .args(["--mode", "full", "--model-fallback"])
+            .arg(&full_cal)
+            .arg("--save")
+            .arg(dir.path().join("full.rrd")),
+    );
+    assert!(
+        log.contains("has no `model` table") && log.contains("full-sim.toml"),
+        "{log}"
+    );
+    // An explicit calibration wins: no fallback note.
+    let log = run_ok(
+        bin()
+            .arg("replay")
+            .arg(demo())
+            .args(["--mode", "full", "--calibration"])
+            .arg(&full_cal)
+            .arg("--model-fallback")
+            .arg(&full_cal)
+            .arg("--save")
+            .arg(dir.path().join("full2.rrd")),
+    );
+    assert!(!log.contains("has no `model` table"), "{log}");
+}
+
+#[test]
 fn live_with_calibration_mirrors_the_estimator_and_reports_its_updates() {
     // The demo's device estimates come from paper mode with the shipped simulator calibration:
     // the host mirror, fed the same stream, reports an update for every estimate of a frame

@@ -185,6 +185,7 @@ fn demo_replay_entities_and_counts() {
         config: None,
         calibration: None,
         recorded_estimates: false,
+        model_fallback: None,
     })
     .expect("the demo replays");
     assert!(replay.frames.len() > 100, "{} frames", replay.frames.len());

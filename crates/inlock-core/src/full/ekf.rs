@@ -14,7 +14,7 @@
 //! that is non-zero in `x, y, z, yaw` only, applied sequentially with the symmetric update.
 #![allow(non_snake_case)]
 
-use super::model::fmul;
+use super::model::{fadd, fmul, fsub};
 
 /// State dimension.
 pub const N: usize = 9;
@@ -85,18 +85,18 @@ impl Ekf {
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
             for c in 0..N {
-                A[i][c] += fmul(e.g, self.P[k][c]);
+                A[i][c] = fadd(A[i][c], fmul(e.g, self.P[k][c]));
             }
         }
         let mut B = A;
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
             for r in 0..=i {
-                B[r][i] += fmul(e.g, A[r][k]);
+                B[r][i] = fadd(B[r][i], fmul(e.g, A[r][k]));
             }
         }
         for r in 0..N {
-            B[r][r] += q[r];
+            B[r][r] = fadd(B[r][r], q[r]);
             for c in (r + 1)..N {
                 B[c][r] = B[r][c];
             }
@@ -112,8 +112,8 @@ impl Ekf {
     /// the row (five with `h_off = 0`, which also leaves untouched the rows of `P hᵀ` that are
     /// exactly zero: the offset states before they are learnt), one division, and the upper
     /// triangle of the symmetric rank-1 downdate, mirrored. Products by [`fmul`] (the IEEE
-    /// product inlined), tests by integer compares on the bit patterns: the same bits as the
-    /// plain expressions, for about two thirds of their cost.
+    /// product inlined) and sums by [`fadd`] / [`fsub`], tests by integer compares on the bit
+    /// patterns: the same bits as the plain expressions, for a fraction of their cost.
     pub fn update_ln(
         &mut self,
         nu: f32,
@@ -128,28 +128,38 @@ impl Ekf {
         let use_off = bits(h_off) << 1 != 0;
         let mut pht = [0.0f32; N];
         for (row, out) in self.P.iter().zip(pht.iter_mut()) {
-            let p = fmul(row[0], h[0])
-                + fmul(row[1], h[1])
-                + fmul(row[2], h[2])
-                + fmul(row[3], h[3])
-                + row[IC];
+            let p = fadd(
+                fadd(
+                    fadd(
+                        fadd(fmul(row[0], h[0]), fmul(row[1], h[1])),
+                        fmul(row[2], h[2]),
+                    ),
+                    fmul(row[3], h[3]),
+                ),
+                row[IC],
+            );
             *out = if use_off {
-                p + fmul(row[i_off], opaque(h_off))
+                fadd(p, fmul(row[i_off], opaque(h_off)))
             } else {
                 p
             };
         }
-        let s = fmul(h[0], pht[0])
-            + fmul(h[1], pht[1])
-            + fmul(h[2], pht[2])
-            + fmul(h[3], pht[3])
-            + pht[IC];
+        let s = fadd(
+            fadd(
+                fadd(
+                    fadd(fmul(h[0], pht[0]), fmul(h[1], pht[1])),
+                    fmul(h[2], pht[2]),
+                ),
+                fmul(h[3], pht[3]),
+            ),
+            pht[IC],
+        );
         let s = if use_off {
-            s + fmul(opaque(h_off), pht[i_off])
+            fadd(s, fmul(opaque(h_off), pht[i_off]))
         } else {
             s
         };
-        let s = s + r;
+        let s = fadd(s, r);
         if !gt_finite(s, 0.0) {
             return Update::Degenerate;
         }
@@ -165,7 +175,7 @@ impl Ekf {
         }
         for i in 0..N {
             if live[i] {
-                self.x[i] += fmul(pht[i], a);
+                self.x[i] = fadd(self.x[i], fmul(pht[i], a));
             }
         }
         for i in 0..N {
@@ -173,12 +183,12 @@ impl Ekf {
                 continue;
             }
             let ki = fmul(pht[i], inv_s);
-            let d = self.P[i][i] - fmul(ki, pht[i]);
+            let d = fsub(self.P[i][i], fmul(ki, pht[i]));
             // Round-off must never make a variance non-positive.
             self.P[i][i] = if gt(d, 1e-12) { d } else { 1e-12 };
             for j in (i + 1)..N {
                 if live[j] {
-                    let v = self.P[i][j] - fmul(ki, pht[j]);
+                    let v = fsub(self.P[i][j], fmul(ki, pht[j]));
                     self.P[i][j] = v;
                     self.P[j][i] = v;
                 }

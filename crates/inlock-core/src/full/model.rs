@@ -137,7 +137,7 @@ fn dot<T: Real>(a: [T; 3], b: [T; 3]) -> T {
 /// `a · b` in f32 with the inlined IEEE product [`fmul`] (same bits as [`dot`]).
 #[inline(always)]
 fn dot32(a: [f32; 3], b: [f32; 3]) -> f32 {
-    fmul(a[0], b[0]) + fmul(a[1], b[1]) + fmul(a[2], b[2])
+    fadd(fadd(fmul(a[0], b[0]), fmul(a[1], b[1])), fmul(a[2], b[2]))
 }
 
 /// Rotation matrix (body → world) of a unit quaternion `[w, x, y, z]`, row-major.
@@ -282,7 +282,7 @@ impl ChannelJac {
     /// `ln(v) - ln V_pred` for an offset-corrected amplitude `v > 0` (one logarithm, by
     /// [`ln_approx`]).
     pub fn residual(&self, v: f32) -> f32 {
-        ln_approx(fmul(v, self.inv_geo)) - self.expo
+        fsub(ln_approx(fmul(v, self.inv_geo)), self.expo)
     }
 }
 
@@ -321,6 +321,59 @@ pub fn fmul(a: f32, b: f32) -> f32 {
     a * crate::quat::opaque(b)
 }
 
+/// `a + b`, exactly as IEEE-754 (round to nearest, ties to even), by integer operations inlined
+/// at the call site (the soft-float `__aeabi_fadd` / `__aeabi_fsub` calls cost ~60 / ~70
+/// instructions on the Cortex-M4). Operands that are zero, subnormal, infinite or NaN, and
+/// results that underflow or overflow, take the ordinary addition. Checked bit for bit against
+/// the native addition in the unit tests.
+#[inline(always)]
+pub fn fadd(a: f32, b: f32) -> f32 {
+    let (x, y) = (a.to_bits(), b.to_bits());
+    if (x << 1).wrapping_sub(1 << 24) < 254 << 24 && (y << 1).wrapping_sub(1 << 24) < 254 << 24 {
+        // The operand of larger magnitude first.
+        let (hi, lo) = if (x << 1) >= (y << 1) { (x, y) } else { (y, x) };
+        let eh = (hi >> 23) & 0xff;
+        let sh = eh - ((lo >> 23) & 0xff);
+        if sh > 25 {
+            // |lo| < ulp(hi) / 4: the sum rounds to hi.
+            return f32::from_bits(hi);
+        }
+        // Significands at bits 29..6 (6 guard bits, 2 bits of headroom).
+        let mh = ((hi << 8) | 0x8000_0000) >> 2;
+        let ml0 = ((lo << 8) | 0x8000_0000) >> 2;
+        let ml = (ml0 >> sh) | u32::from(ml0 & ((1u32 << sh) - 1) != 0);
+        let (v, e) = if (x ^ y) >> 31 == 0 {
+            let v = mh + ml;
+            if v >= 1 << 30 {
+                ((v >> 1) | (v & 1), eh + 1)
+            } else {
+                (v, eh)
+            }
+        } else {
+            let v = mh - ml;
+            if v == 0 {
+                return 0.0;
+            }
+            // v < 2^30; a shift by more than one only after an exact cancellation (sh <= 1).
+            let s = v.leading_zeros() - 2;
+            (v << s, eh.wrapping_sub(s))
+        };
+        let m = v >> 6;
+        let m = m + (((v & 0x3f) + (m & 1) + 0x1f) >> 6);
+        let eb = e.wrapping_sub(1);
+        if eb <= 253 {
+            return f32::from_bits((hi & 0x8000_0000) | ((eb << 23) + m));
+        }
+    }
+    a + crate::quat::opaque(b)
+}
+
+/// `a - b` by [`fadd`] (the sign flip is exact).
+#[inline(always)]
+pub fn fsub(a: f32, b: f32) -> f32 {
+    fadd(a, -b)
+}
+
 /// `ln 2` split for `e · ln 2`: the high part has 8 trailing zero bits, so `e · LN2_HI` is exact
 /// for `|e| < 256`.
 const LN2_HI: f32 = f32::from_bits(0x3f31_7200); // 0.693145751953125
@@ -354,15 +407,18 @@ pub fn ln_approx(x: f32) -> f32 {
     }
     let m = f32::from_bits(mb);
     // m - 1 is exact (Sterbenz).
-    let t = (m - 1.0) / (m + 1.0);
+    let t = fsub(m, 1.0) / fadd(m, 1.0);
     let t2 = fmul(t, t);
-    let p = fmul(t2, 1.0 / 3.0 + fmul(t2, 1.0 / 5.0 + fmul(t2, 1.0 / 7.0)));
-    let ln_m = crate::quat::twice(t + fmul(t, p));
+    let p = fmul(
+        t2,
+        fadd(1.0 / 3.0, fmul(t2, fadd(1.0 / 5.0, fmul(t2, 1.0 / 7.0)))),
+    );
+    let ln_m = crate::quat::twice(fadd(t, fmul(t, p)));
     if e == 0 {
         return ln_m;
     }
     let ef = e as f32;
-    fmul(ef, LN2_HI) + (fmul(ef, LN2_LO) + ln_m)
+    fadd(fmul(ef, LN2_HI), fadd(fmul(ef, LN2_LO), ln_m))
 }
 
 /// Largest `w = 1 - cos theta` the series of [`theta2_series`] covers (theta ≤ 1.047 rad).
@@ -391,9 +447,21 @@ pub fn theta2_series(w: f32) -> (f32, f32) {
     let d = &TH2_D;
     let f = fmul(
         w,
-        c[0] + fmul(w, c[1] + fmul(w, c[2] + fmul(w, c[3] + fmul(w, c[4])))),
+        fadd(
+            c[0],
+            fmul(
+                w,
+                fadd(
+                    c[1],
+                    fmul(w, fadd(c[2], fmul(w, fadd(c[3], fmul(w, c[4]))))),
+                ),
+            ),
+        ),
     );
-    let df = d[0] + fmul(w, d[1] + fmul(w, d[2] + fmul(w, d[3])));
+    let df = fadd(
+        d[0],
+        fmul(w, fadd(d[1], fmul(w, fadd(d[2], fmul(w, d[3]))))),
+    );
     (f, df)
 }
 
@@ -456,24 +524,24 @@ pub fn ln_amplitude_jac(
     let ad = add_nz(fmul(ax[2], d[2]), lin2(d[0], ax[0], d[1], ax[1]));
     let u = fmul(ad, inv_dd).clamp(-1.0, 1.0);
     let (th2, dth2_dw) = theta2(u);
-    let expo = led.ln_gamma + ln_gain_pd - fmul(led.k, th2);
+    let expo = fsub(fadd(led.ln_gamma, ln_gain_pd), fmul(led.k, th2));
     let inv_geo = fmul(fmul(d2, dd), inv_md);
     // d(-k th²)/dd = k (d th²/dw) (axis - u d / D) / D; d ln(-m·d)/dd = -m / (-m·d);
     // d(-1.5 ln D²)/dd = -3 d / D².
     let c_th = fmul(fmul(led.k, dth2_dw), inv_dd);
-    let alpha = fmul(fmul(c_th, u), inv_dd) + fmul(3.0, inv_d2);
+    let alpha = fadd(fmul(fmul(c_th, u), inv_dd), fmul(3.0, inv_d2));
     let mut g = [0.0f32; 3];
     for a in 0..3 {
-        let t = fmul(alpha, d[a]) + fmul(normal[a], inv_md);
+        let t = fadd(fmul(alpha, d[a]), fmul(normal[a], inv_md));
         g[a] = if bits(ax[a]) << 1 == 0 {
             -t
         } else {
-            fmul(c_th, opaque(ax[a])) - t
+            fsub(fmul(c_th, opaque(ax[a])), t)
         };
     }
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
     let d_yaw = add_nz(
-        fmul(fmul(d[0], normal[1]) - fmul(d[1], normal[0]), inv_md),
+        fmul(fsub(fmul(d[0], normal[1]), fmul(d[1], normal[0])), inv_md),
         lin2(g[1], lever[0], -g[0], lever[1]),
     );
     if !(finite(expo)
@@ -582,6 +650,66 @@ mod approx_tests {
             (f32::INFINITY, 0.5),
             (f32::NAN, 1.0),
             (1e-40, 1e10),
+        ] {
+            check(a, b);
+            check(-a, b);
+        }
+    }
+
+    #[test]
+    fn fadd_is_the_ieee_sum() {
+        let mut st = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            st
+        };
+        let check = |a: f32, b: f32| {
+            for (got, want) in [(fadd(a, b), a + b), (fsub(a, b), a - b)] {
+                assert!(
+                    got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                    "{a:e} +- {b:e}: {got:e} vs {want:e}"
+                );
+            }
+        };
+        for _ in 0..1_000_000 {
+            let r = next();
+            check(f32::from_bits(r as u32), f32::from_bits((r >> 32) as u32));
+        }
+        // Exponent differences 0..=30 (alignment, sticky, cancellation), near-equal magnitudes,
+        // few-bit significands (ties), both signs, up to the overflow and underflow limits.
+        for _ in 0..2_000_000 {
+            let r = next();
+            let ea = (r as u32 >> 8) % 254 + 1;
+            let Some(eb) = ea.checked_sub((r >> 40) as u32 % 31).filter(|e| *e >= 1) else {
+                continue;
+            };
+            let ma = (r >> 9) as u32 & 0x7f_ffff;
+            let mb = match (r >> 60) & 3 {
+                0 => ma ^ ((r >> 33) as u32 & 0xf),
+                1 => (r >> 33) as u32 & 0x7f_0000,
+                _ => (r >> 33) as u32 & 0x7f_ffff,
+            };
+            let (sa, sb) = ((r as u32) & 0x8000_0000, ((r >> 1) as u32) & 0x8000_0000);
+            let a = f32::from_bits(sa | (ea << 23) | ma);
+            let b = f32::from_bits(sb | (eb << 23) | mb);
+            check(a, b);
+            check(b, a);
+        }
+        for (a, b) in [
+            (1.0f32, -1.0f32),
+            (f32::MAX, f32::MAX),
+            (f32::MAX, -f32::MAX),
+            (f32::MIN_POSITIVE, -f32::MIN_POSITIVE * 1.5),
+            (f32::MIN_POSITIVE * 2.0, -f32::MIN_POSITIVE * 1.000_000_1),
+            (1.0, f32::EPSILON / 2.0),
+            (1.0 + f32::EPSILON, f32::EPSILON / 2.0),
+            (0.0, 3.0),
+            (-0.0, 0.0),
+            (f32::INFINITY, -1.0),
+            (f32::NAN, 1.0),
+            (1e-40, 1e-38),
         ] {
             check(a, b);
             check(-a, b);

@@ -55,6 +55,12 @@ pub struct FullConfig {
     /// Time constant of the accelerometer-bias estimate (the slow body-frame mean of the tilt),
     /// s; 0 = no bias removal.
     pub accel_bias_tau_s: f32,
+    /// The tilt filter's roll and pitch are used only once the bias estimate has averaged this
+    /// long, s (before, the receiver is taken as level).
+    pub accel_bias_min_average_s: f32,
+    /// Tilts (after the bias removal) are scaled by `t² / (t² + t0²)` with this `t0`, rad: below
+    /// the tilt filter's own error they are shrunk toward level; 0 = use them as they are.
+    pub tilt_shrink_rad: f32,
     /// Tilt filter proportional gain, rad/s per unit error.
     pub tilt_kp: f32,
     /// Tilt filter integral (gyro bias) gain, rad/s² per unit error.
@@ -100,6 +106,8 @@ impl Default for FullConfig {
             noise_scale: 1.0,
             use_imu_tilt: true,
             accel_bias_tau_s: 30.0,
+            accel_bias_min_average_s: 10.0,
+            tilt_shrink_rad: 0.02,
             tilt_kp: 1.0,
             tilt_ki: 0.02,
             accel_gate_m_s2: 1.0,

@@ -220,8 +220,24 @@ impl FullEstimator {
             b[0] += a * (u[0] - b[0]);
             b[1] += a * (u[1] - b[1]);
         }
+        // Until the mean has averaged long enough the receiver is taken as level: an unremoved
+        // bias (≈ 40 mrad) is worse than the floor's slopes (≈ 5 mrad).
+        if !(self.up_bias_s - settle >= self.cfg.accel_bias_min_average_s) {
+            return [1.0, 0.0, 0.0, 0.0];
+        }
         let b = self.up_bias;
-        let c = [u[0] - b[0], u[1] - b[1], u[2]];
+        let (mut cx, mut cy) = (u[0] - b[0], u[1] - b[1]);
+        // Tilts well below the filter's own error (vibration, imperfectly removed centripetal
+        // acceleration: ~5-10 mrad at 0.5 m/s) are shrunk toward level, larger ones (ramps) pass:
+        // scale t² / (t² + t0²).
+        let t0 = self.cfg.tilt_shrink_rad;
+        let t2 = cx * cx + cy * cy;
+        if t0 > 0.0 {
+            let k = t2 / (t2 + t0 * t0);
+            cx *= k;
+            cy *= k;
+        }
+        let c = [cx, cy, u[2]];
         let n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
         if !(n2 > 0.25) {
             return self.tilt.tilt_quaternion();

@@ -341,7 +341,9 @@ pub fn fadd(a: f32, b: f32) -> f32 {
         // Significands at bits 29..6 (6 guard bits, 2 bits of headroom).
         let mh = ((hi << 8) | 0x8000_0000) >> 2;
         let ml0 = ((lo << 8) | 0x8000_0000) >> 2;
-        let ml = (ml0 >> sh) | u32::from(ml0 & ((1u32 << sh) - 1) != 0);
+        // Aligned, with the bits shifted out folded into a sticky bit.
+        let t = ml0 >> sh;
+        let ml = t | u32::from(t << sh != ml0);
         let (v, e) = if (x ^ y) >> 31 == 0 {
             let v = mh + ml;
             if v >= 1 << 30 {

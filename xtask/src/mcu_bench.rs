@@ -22,7 +22,8 @@ pub struct McuBenchArgs {
     #[arg(long, default_value = "paper", value_parser = ["paper", "full"])]
     pub mode: String,
     /// Calibration TOML instead of the recording's (full mode uses its `model` table; without
-    /// one the nominal model of the configured geometry, reported as such).
+    /// one the nominal model of the configured geometry, reported as such). Full mode's default:
+    /// data/calibration/full-sim.toml.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
     /// Print one JSON object instead of a table.
@@ -52,6 +53,11 @@ fn harness_elf(mode: &str) -> PathBuf {
 
 fn default_recording() -> PathBuf {
     root().join("data/recordings/demo.mcap")
+}
+
+/// Paper curves plus full mode's fitted `model` table (fitted on the twin's calibration run).
+fn full_calibration() -> PathBuf {
+    root().join("data/calibration/full-sim.toml")
 }
 
 /// Builds the firmware image and the harness and runs the host tool in `mode` with `extra`
@@ -90,7 +96,13 @@ pub fn run(args: &McuBenchArgs) -> Result<()> {
         extra.push("--goal-insns-per-step".to_string());
         extra.push(FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string());
     }
-    if let Some(c) = &args.calibration {
+    let calibration = args.calibration.clone().or_else(|| {
+        // Full mode needs the physical-model table the demo's own calibration lacks.
+        (args.mode == "full")
+            .then(full_calibration)
+            .filter(|p| p.is_file())
+    });
+    if let Some(c) = &calibration {
         extra.push("--calibration".to_string());
         extra.push(c.display().to_string());
     }
@@ -135,11 +147,16 @@ pub fn test_steps() -> Vec<Step> {
         Step::external(
             "mcu-bench full mode: QEMU Cortex-M4 vs host, bit-identical (cost reported)",
             move |_| {
-                let goal = [
+                let mut extra = vec![
                     "--goal-insns-per-step".to_string(),
                     FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string(),
                 ];
-                bench(&test_source(), "full", false, &goal)
+                let cal = full_calibration();
+                if cal.is_file() {
+                    extra.push("--calibration".to_string());
+                    extra.push(cal.display().to_string());
+                }
+                bench(&test_source(), "full", false, &extra)
             },
         ),
     ]

@@ -118,11 +118,11 @@ impl Estimator {
     }
 
     /// The innovations and NIS of the last optical frame's update, evaluated on demand;
-    /// `None` when that frame made no update, and in full mode for now.
+    /// `None` when that frame made no update.
     pub fn last_update(&self) -> Option<UpdateReport> {
         match &self.inner {
             Inner::Paper(p) => p.last_update(),
-            Inner::Full(_) => None,
+            Inner::Full(f) => f.last_update(),
         }
     }
 }

@@ -163,7 +163,7 @@ fn fused_step_reports_what_the_sequential_step_reports() {
 }
 
 #[test]
-fn full_mode_has_no_report_yet() {
+fn full_mode_reports_one_log_amplitude_row_per_channel() {
     let mut cfg = Config::paper_default();
     cfg.mode = Mode::Full;
     let mut cal = setup(&cfg);
@@ -174,9 +174,21 @@ fn full_mode_has_no_report_yet() {
     let r = circle(&cfg.beacon, &cfg.receiver, &noisy(), 1);
     let mut est = Estimator::try_new(&cfg, &cal).unwrap();
     assert_eq!(est.mode(), Mode::Full);
+    let mut reports = 0;
     for i in r.inputs.iter().take(400) {
-        est.push(i);
+        if est.push(i).is_none() {
+            continue;
+        }
+        if let Some(rep) = est.last_update() {
+            reports += 1;
+            // 3 photodiodes x 2 LEDs, in [pd][led] order.
+            assert_eq!(rep.rows.len(), 6);
+            for (k, row) in rep.rows.iter().enumerate() {
+                assert_eq!(usize::from(row.pd), k / 2);
+                assert_eq!(row.kind, UpdateRowKind::LnAmplitude { led: (k % 2) as u8 });
+            }
+            assert!(rep.nis.is_finite());
+        }
     }
-    assert!(est.last_estimate().is_some());
-    assert_eq!(est.last_update(), None);
+    assert!(reports > 50, "{reports} reports");
 }

@@ -8,7 +8,10 @@ use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::{TiltFilter, tilt_quaternion};
-use crate::types::{Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
+use crate::types::{
+    Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT, RowStatus, UpdateReport,
+    UpdateRow, UpdateRowKind,
+};
 
 /// Counters of what the estimator did (for evaluation and the health display).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -57,6 +60,8 @@ pub struct FullEstimator {
     up_bias: [f32; 2],
     /// Time since the last (re-)initialisation, s.
     tracked_s: f32,
+    /// The last update's prior (for [`FullEstimator::last_update`]).
+    prior: Prior,
     /// Time the bias estimate has averaged over, s.
     up_bias_s: f32,
     /// Bias-corrected yaw rate over the last prediction interval, rad/s.
@@ -96,6 +101,17 @@ impl FullEstimator {
             frame_rate_rad_s: 0.0,
             up_bias: [0.0; 2],
             tracked_s: 0.0,
+            prior: Prior {
+                t_us: 0,
+                ekf: Ekf::new(X0, DIAG0),
+                cs: [1.0, 0.0],
+                tracked_s: 0.0,
+                m: Meas {
+                    v: [[0.0; MAX_LEDS]; PD_COUNT],
+                    var: [[0.0; MAX_LEDS]; PD_COUNT],
+                },
+                valid: false,
+            },
             up_bias_s: 0.0,
             frame_tilt_q: [1.0, 0.0, 0.0, 0.0],
             frame_tilt_r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -428,8 +444,14 @@ impl FullEstimator {
         self.imu_dt_accum_s = 0.0;
     }
 
-    fn update(&mut self, m: &Meas, health: &mut Health) -> (u32, u32) {
+    fn update(
+        &mut self,
+        m: &Meas,
+        health: &mut Health,
+        mut report: Option<&mut UpdateReport>,
+    ) -> (u32, u32) {
         let x0 = self.ekf.x;
+        let p0 = self.ekf.P;
         let [c, s] = self.cs;
         let tilt = self.tilt_rotation();
         let r = compose(c, s, &tilt);
@@ -461,10 +483,19 @@ impl FullEstimator {
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
                 let var = m.var[j][i];
+                let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
                 if var <= 0.0 {
+                    if let Some(r) = report.as_deref_mut() {
+                        push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Unused);
+                    }
                     continue;
                 }
-                let Some(cj) = ch[j][i] else { continue };
+                let Some(cj) = ch[j][i] else {
+                    if let Some(r) = report.as_deref_mut() {
+                        push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Invalid);
+                    }
+                    continue;
+                };
                 let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
                 let x = &self.ekf.x;
                 let dx = [
@@ -476,20 +507,43 @@ impl FullEstimator {
                 // The common log gain enters with unit weight: its current value, not a change.
                 // ln(v - o) moves by -(o - o0) / v when the offset estimate moves from o0.
                 let h_off = if learn_offsets { 1.0 / m.v[j][i] } else { 0.0 };
-                let nu = cj.residual(m.v[j][i])
+                let r0 = cj.residual(m.v[j][i]);
+                let nu = r0
                     - x[IC]
                     - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3])
                     - h_off * (x[IO + j] - x0[IO + j]);
-                match self
+                // Only for the report (host side): the prior's and the sequential S.
+                let sv = report.as_ref().map(|_| {
+                    (
+                        innovation_var(&p0, &h, IO + j, h_off, var),
+                        innovation_var(&self.ekf.P, &h, IO + j, h_off, var),
+                    )
+                });
+                let outcome = self
                     .ekf
-                    .update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis)
-                {
-                    Update::Used => used += 1,
+                    .update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
+                let status = match outcome {
+                    Update::Used => {
+                        used += 1;
+                        RowStatus::Applied
+                    }
                     Update::Gated => {
                         gated += 1;
                         health.insert(Health::REJECT_GATE);
+                        RowStatus::Gated
                     }
-                    Update::Degenerate => health.insert(Health::REJECT_DEGENERATE),
+                    Update::Degenerate => {
+                        health.insert(Health::REJECT_DEGENERATE);
+                        RowStatus::Invalid
+                    }
+                };
+                if let (Some(r), Some((s_prior, s_seq))) = (report.as_deref_mut(), sv) {
+                    let nis = if status == RowStatus::Invalid {
+                        f32::NAN
+                    } else {
+                        nu * nu / s_seq
+                    };
+                    push_row(r, kind, j, r0 - x0[IC], s_prior, nis, status);
                 }
             }
         }
@@ -548,7 +602,15 @@ impl FullEstimator {
             let vx_before = self.ekf.x[IV];
             self.last_dt_s = dt;
             self.predict(dt);
-            let (used, gated) = self.update(&m, &mut health);
+            self.prior = Prior {
+                t_us: f.t_us,
+                ekf: self.ekf,
+                cs: self.cs,
+                tracked_s: self.tracked_s,
+                m,
+                valid: true,
+            };
+            let (used, gated) = self.update(&m, &mut health, None);
             self.tracked_s += dt;
             if used == 0 {
                 health.insert(Health::COASTING);
@@ -584,6 +646,35 @@ impl FullEstimator {
         self.last_health = health;
         self.last = self.estimate(f.t_us, health);
         self.last
+    }
+
+    /// The innovations of the last optical frame's update (`None` when it made none): the
+    /// update is replayed from the prior kept by the step, so the step itself only copies it.
+    pub fn last_update(&self) -> Option<UpdateReport> {
+        if !self.prior.valid || self.last_opt_us != Some(self.prior.t_us) {
+            return None;
+        }
+        let mut replay = self.clone();
+        replay.ekf = self.prior.ekf;
+        replay.cs = self.prior.cs;
+        replay.tracked_s = self.prior.tracked_s;
+        let mut report = UpdateReport {
+            t_us: self.prior.t_us,
+            rows: heapless::Vec::new(),
+            nis: 0.0,
+            dof: 0,
+        };
+        let mut h = Health::default();
+        replay.update(&self.prior.m, &mut h, Some(&mut report));
+        for r in report
+            .rows
+            .iter()
+            .filter(|r| r.status == RowStatus::Applied)
+        {
+            report.nis += r.nis;
+            report.dof += 1;
+        }
+        Some(report)
     }
 
     /// The last estimate produced (an uninitialised one before the first frame).
@@ -623,6 +714,57 @@ impl FullEstimator {
             health,
         }
     }
+}
+
+/// The EKF's prior of the last optical update, kept so that [`FullEstimator::last_update`] can
+/// replay it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Prior {
+    t_us: u64,
+    ekf: Ekf,
+    cs: [f32; 2],
+    tracked_s: f32,
+    m: Meas,
+    valid: bool,
+}
+
+/// `H P Hᵀ + r` of a log-amplitude row (the Jacobian `h` over x, y, z, yaw, 1 for the common
+/// gain, `h_off` for the offset state `i_off`).
+fn innovation_var(p: &[[f32; N]; N], h: &[f32; 4], i_off: usize, h_off: f32, r: f32) -> f32 {
+    let mut row = [0.0f32; N];
+    row[IX] = h[0];
+    row[IY] = h[1];
+    row[IZ] = h[2];
+    row[IPSI] = h[3];
+    row[IC] = 1.0;
+    row[i_off.min(N - 1)] += h_off;
+    let mut s = r;
+    for (a, pa) in p.iter().enumerate() {
+        for (b, pab) in pa.iter().enumerate() {
+            s += row[a] * pab * row[b];
+        }
+    }
+    s
+}
+
+fn push_row(
+    r: &mut UpdateReport,
+    kind: UpdateRowKind,
+    pd: usize,
+    innovation: f32,
+    variance: f32,
+    nis: f32,
+    status: RowStatus,
+) {
+    // At most PD_COUNT × MAX_LEDS rows: the vector never fills.
+    let _ = r.rows.push(UpdateRow {
+        kind,
+        pd: pd as u8,
+        innovation,
+        variance,
+        nis,
+        status,
+    });
 }
 
 /// `(cos, sin)` of `psi + d` from `(cos, sin)` of `psi`: a short series for small `d` (the

@@ -767,3 +767,58 @@ fn model_matches_core_eq1() {
         }
     }
 }
+
+#[test]
+fn last_update_replays_the_step_exactly() {
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let tr = Traj {
+        cx: 0.3,
+        cy: 0.4,
+        r: 0.6,
+        per: 25.0,
+        height: 2.0,
+        tilt: 0.0,
+        ramp_m: 0.0,
+    };
+    let run = simulate(&truth, &tr, &default_run_cfg(), 5);
+    let mut est = FullEstimator::new(&FullConfig::default(), &cal);
+    let (mut reports, mut nis_sum, mut dof_sum) = (0usize, 0.0f64, 0usize);
+    for inp in &run.inputs {
+        let before = est.stats();
+        if est.push(inp).is_none() {
+            continue;
+        }
+        let after = est.stats();
+        let Some(r) = est.last_update() else {
+            // No report: the frame made no update (initialisation or coasting).
+            assert!(after.inits > before.inits || !est.initialised());
+            continue;
+        };
+        reports += 1;
+        // One row per channel, and the replay gates exactly what the step gated.
+        assert_eq!(r.rows.len(), 6);
+        assert_eq!(
+            usize::from(r.dof),
+            (after.channels_used - before.channels_used) as usize
+        );
+        let gated = r
+            .rows
+            .iter()
+            .filter(|w| w.status == crate::types::RowStatus::Gated)
+            .count();
+        assert_eq!(
+            gated,
+            (after.channels_gated - before.channels_gated) as usize
+        );
+        assert!(r.nis.is_finite() && r.nis >= 0.0);
+        nis_sum += f64::from(r.nis);
+        dof_sum += usize::from(r.dof);
+    }
+    assert!(reports > 1000, "{reports} reports");
+    // Consistency: the mean NIS per degree of freedom of a tuned filter is near 1; the model's
+    // floor and noise scale make it conservative, so only a gross mismatch (10x) fails.
+    let per_dof = nis_sum / dof_sum as f64;
+    std::println!("mean NIS per dof {per_dof:.3} over {reports} frames");
+    assert!((0.1..10.0).contains(&per_dof), "{per_dof}");
+}

@@ -136,6 +136,17 @@ impl Metrics {
     }
 }
 
+/// Like [`run_estimator`], but refuses (instead of falling back) a configuration the
+/// calibration cannot serve, e.g. full mode without a `model` table.
+pub fn try_run_estimator(
+    cfg: &Config,
+    cal: &Calibration,
+    inputs: &[Input],
+) -> anyhow::Result<Vec<Estimate>> {
+    let mut est = Estimator::try_new(cfg, cal).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(inputs.iter().filter_map(|i| est.push(i)).collect())
+}
+
 /// Runs the estimator over `inputs` as the firmware does, returning every estimate.
 pub fn run_estimator(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Vec<Estimate> {
     let mut est = Estimator::new(cfg, cal);

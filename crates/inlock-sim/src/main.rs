@@ -34,6 +34,9 @@ enum OnOff {
 enum ModeArg {
     /// MODEL.md §4–7 exactly (calibrated curves, complementary filter, 4-state EKF).
     Paper,
+    /// Issue 8's full mode (physical model, 9-state EKF); needs a calibration with a `model`
+    /// table (e.g. `--calibration data/calibration/full-sim.toml`).
+    Full,
     /// Whatever mode the recording's configuration names.
     Recorded,
 }
@@ -439,8 +442,19 @@ fn main() -> Result<()> {
                         )
                         .with_context(|| format!("{}: configuration metadata", path.display()))?,
                     };
-                    if mode == ModeArg::Paper {
-                        cfg.mode = Mode::Paper;
+                    match mode {
+                        ModeArg::Paper => cfg.mode = Mode::Paper,
+                        ModeArg::Full => {
+                            cfg.mode = Mode::Full;
+                            // The LEDs' slot times as this recording's frames report them.
+                            if let (Some(f), Some(ends)) =
+                                (rec.frames.first(), rec.slot_ends_us.first())
+                            {
+                                cfg.full.led_time_offset_s =
+                                    inlock_sim::compare::led_time_offsets(&f.frame, *ends);
+                            }
+                        }
+                        ModeArg::Recorded => {}
                     }
                     let cal = match &cal_over {
                         Some(c) => c.clone(),
@@ -455,7 +469,13 @@ fn main() -> Result<()> {
                             )
                         })?,
                     };
-                    eval::run_estimator(&cfg, &cal, &rec.inputs)
+                    eval::try_run_estimator(&cfg, &cal, &rec.inputs).with_context(|| {
+                        format!(
+                            "{}: estimator (full mode: give a calibration with a model table, \
+                                 e.g. --calibration data/calibration/full-sim.toml)",
+                            path.display()
+                        )
+                    })?
                 };
                 let (e, s) = eval::errors(&estimates, &rec.reference, warmup_s);
                 all.extend(e);

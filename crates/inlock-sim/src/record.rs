@@ -198,6 +198,8 @@ pub struct Loaded {
     pub inputs: Vec<Input>,
     /// Optical frames with their slot-centre times.
     pub frames: Vec<TimedFrame>,
+    /// The end time of each LED slot of every optical frame, µs (same order as `frames`).
+    pub slot_ends_us: Vec<[u64; 3]>,
     /// The reference channel.
     pub reference: Vec<Truth>,
     /// The device's own estimates.
@@ -209,14 +211,16 @@ pub struct Loaded {
 /// Opens a recording.
 pub fn load(path: &Path) -> Result<Loaded> {
     let rec = Recording::open(path).with_context(|| format!("reading {}", path.display()))?;
-    let frames = rec
+    let (frames, slot_ends_us) = rec
         .frames()
         .iter()
         .filter_map(|f| match &f.frame.msg {
-            DeviceMsg::Optical(m) => Some(TimedFrame::new((*m).into(), m.slot_end_us)),
+            DeviceMsg::Optical(m) => {
+                Some((TimedFrame::new((*m).into(), m.slot_end_us), m.slot_end_us))
+            }
             _ => None,
         })
-        .collect();
+        .unzip();
     let mut reference: Vec<Truth> = rec
         .ground_truth()
         .iter()
@@ -230,6 +234,7 @@ pub fn load(path: &Path) -> Result<Loaded> {
     Ok(Loaded {
         inputs: rec.inputs(),
         frames,
+        slot_ends_us,
         reference,
         estimates: rec.estimates(),
         meta: rec.meta().clone(),

@@ -105,3 +105,79 @@ fn run_calibrate_eval_round_trip() {
     );
     assert!((a - b).abs() < 1e-9, "device {a} vs re-run {b}");
 }
+
+/// Issue 8: `calibrate-both` fits a model table, and `eval --mode paper` / `--mode full` score
+/// both modes on the same recording; full mode without a model table is refused by name.
+#[test]
+fn eval_paper_and_full_on_the_same_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
+    sim(
+        &[
+            "calibrate-both",
+            "--scenario",
+            &scen("calibration.toml"),
+            "--seed",
+            "5",
+            "--set",
+            "duration_s=90",
+            "--out",
+            "both.toml",
+        ],
+        d,
+    );
+    let text = std::fs::read_to_string(d.join("both.toml")).expect("written");
+    let cal = inlock_core::calibration::Calibration::from_toml_str(&text, "both.toml")
+        .expect("loads back");
+    assert!(cal.model.is_some(), "no model table");
+    sim(
+        &[
+            "run",
+            "--scenario",
+            &scen("default.toml"),
+            "--seed",
+            "6",
+            "--duration",
+            "30",
+            "--out",
+            "eval.mcap",
+        ],
+        d,
+    );
+    let score = |mode: &str| -> f64 {
+        let json = sim(
+            &[
+                "eval",
+                "eval.mcap",
+                "--mode",
+                mode,
+                "--calibration",
+                "both.toml",
+                "--json",
+            ],
+            d,
+        );
+        let v: serde_json::Value = serde_json::from_str(&json).expect("json");
+        let x = v["x"]["rmse_m"].as_f64().expect("x rmse");
+        let y = v["y"]["rmse_m"].as_f64().expect("y rmse");
+        x.hypot(y)
+    };
+    let (paper, full) = (score("paper"), score("full"));
+    // Both track (paper mode's own figures are ~3 cm here); the sweep's ratio is not asserted on
+    // one 30 s run, only that full mode is no worse.
+    assert!(
+        paper < 0.08 && full < 0.08,
+        "paper {paper} m, full {full} m"
+    );
+    assert!(full <= paper, "paper {paper} m, full {full} m");
+    // The recording's own calibration has no model table: refused, naming the fix.
+    let out = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+        .args(["eval", "eval.mcap", "--mode", "full"])
+        .current_dir(d)
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model"), "{err}");
+}

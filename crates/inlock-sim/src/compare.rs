@@ -214,21 +214,9 @@ pub fn full_config_for(sc: &Scenario, out: &SimOutput, base: &FullConfig) -> Ful
 }
 
 /// Each LED's measurement time relative to the frame's timestamp, s, from one frame's slot end
-/// times: the slot centres under time multiplexing, zero under frequency division.
+/// times (`inlock_core::full::config::led_time_offsets`).
 pub fn led_time_offsets(f: &inlock_core::OpticalFrame, ends: [u64; 3]) -> [f32; MAX_LEDS] {
-    let n = usize::from(f.led_count).clamp(1, MAX_LEDS);
-    let slot_us = if n >= 2 && ends[n - 1] > ends[0] {
-        (ends[n - 1] - ends[0]) as f64 / (n - 1) as f64
-    } else {
-        0.0
-    };
-    let mut out = [0.0f32; MAX_LEDS];
-    for (i, o) in out.iter_mut().enumerate().take(n) {
-        if slot_us > 0.0 {
-            *o = ((ends[i] as f64 - slot_us / 2.0) - f.t_us as f64) as f32 * 1e-6;
-        }
-    }
-    out
+    inlock_core::full::config::led_time_offsets(f.t_us, ends, f.led_count)
 }
 
 /// Full mode's calibration samples from a calibration run: one sample per LED and frame, paired

@@ -253,24 +253,9 @@ pub enum ModelSource {
     Nominal,
 }
 
-/// The measurement time of each LED relative to its frame's timestamp, s, from one frame's slot
-/// ends (time multiplexing: the middle of each LED's slot; zeros under frequency division), as
-/// the twin's comparison sets `FullConfig::led_time_offset_s`.
-pub fn led_time_offsets(t_us: u64, slot_end_us: [u64; MAX_LEDS], led_count: u8) -> [f32; MAX_LEDS] {
-    let n = usize::from(led_count).clamp(1, MAX_LEDS);
-    let slot_us = if n >= 2 && slot_end_us[n - 1] > slot_end_us[0] {
-        (slot_end_us[n - 1] - slot_end_us[0]) as f64 / (n - 1) as f64
-    } else {
-        0.0
-    };
-    let mut out = [0.0f32; MAX_LEDS];
-    for (i, o) in out.iter_mut().enumerate().take(n) {
-        if slot_us > 0.0 {
-            *o = ((slot_end_us[i] as f64 - slot_us / 2.0) - t_us as f64) as f32 * 1e-6;
-        }
-    }
-    out
-}
+/// The measurement time of each LED relative to its frame's timestamp (the twin's comparison
+/// and `inlock-sim eval --mode full` use the same function).
+pub use inlock_core::full::config::led_time_offsets;
 
 /// The configuration and calibration full mode runs with: `cfg` with `mode = Full` and the given
 /// LED measurement-time offsets (the rest of its `full` table as it is), and `cal` with its

@@ -121,6 +121,26 @@ impl Default for FullConfig {
     }
 }
 
+/// The measurement time of each LED relative to its frame's timestamp, s, from one frame's slot
+/// end times, µs (time multiplexing: the middle of each LED's slot; zeros under frequency
+/// division): what [`FullConfig::led_time_offset_s`] is set to for a recording or a device.
+/// Configuration-time code (f64 for exact microsecond arithmetic), not on the estimator path.
+pub fn led_time_offsets(t_us: u64, slot_end_us: [u64; MAX_LEDS], led_count: u8) -> [f32; MAX_LEDS] {
+    let n = usize::from(led_count).clamp(1, MAX_LEDS);
+    let slot_us = if n >= 2 && slot_end_us[n - 1] > slot_end_us[0] {
+        (slot_end_us[n - 1] - slot_end_us[0]) as f64 / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mut out = [0.0f32; MAX_LEDS];
+    for (i, o) in out.iter_mut().enumerate().take(n) {
+        if slot_us > 0.0 {
+            *o = ((slot_end_us[i] as f64 - slot_us / 2.0) - t_us as f64) as f32 * 1e-6;
+        }
+    }
+    out
+}
+
 /// The physical-model calibration: fitted parameters, the measurement-noise model and the fit
 /// residuals (the full-mode counterpart of the paper's curve coefficients).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

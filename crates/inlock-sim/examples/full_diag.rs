@@ -7,7 +7,8 @@
 use anyhow::Result;
 use inlock_core::config::{Config, Mode};
 use inlock_core::{Estimator, Health};
-use inlock_sim::compare::{calibrate_both, full_config_for};
+use inlock_sim::compare::{WARMUP_S, apply_full_overrides, calibrate_both, full_config_for};
+use inlock_sim::math::{wrap, yaw};
 use inlock_sim::run::{interpolate, simulate};
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep::config_for;
@@ -46,25 +47,14 @@ fn main() -> Result<()> {
             // The twin's own geometry: isolates the estimator from the calibration fit.
             let g = inlock_sim::sensors::Geometry::new(&sc);
             let p = inlock_core::full::ModelParams::from_geometry(&g.beacon, &g.receiver);
-            let mut m = cal.model.expect("model");
-            m.params = p;
-            cal.model = Some(m);
+            if let Some(m) = cal.model.as_mut() {
+                m.params = p;
+            }
         }
         let out = simulate(&sc, 1002 + 2 * seed);
         let mut cfg: Config = config_for(&sc, &Config::paper_default());
         cfg.mode = Mode::Full;
-        cfg.full = full_config_for(&sc, &out, &cfg.full);
-        for kv in &full_set {
-            let (k, val) = kv.split_once('=').unwrap_or((kv, ""));
-            let text = format!("[full]\n{k} = {val}\n");
-            let t: toml::Value = toml::from_str(&text)?;
-            let mut base = toml::Value::try_from(&cfg)?;
-            base["full"]
-                .as_table_mut()
-                .unwrap()
-                .insert(k.to_string(), t["full"][k].clone());
-            cfg = base.try_into()?;
-        }
+        cfg.full = apply_full_overrides(full_config_for(&sc, &out, &cfg.full), &full_set)?;
         let mut est = Estimator::try_new(&cfg, &cal).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut t0 = None;
         for e in out.inputs().iter().filter_map(|i| est.push(i)) {
@@ -72,27 +62,19 @@ fn main() -> Result<()> {
                 continue;
             }
             let t0 = *t0.get_or_insert(e.t_us);
-            if e.t_us - t0 < 2_000_000 {
+            if ((e.t_us - t0) as f64) * 1e-6 < WARMUP_S {
                 continue;
             }
             let Some(t) = interpolate(&out.truth, e.t_us, 50_000) else {
                 continue;
             };
-            let yaw = t.yaw_rad();
-            let (s, c) = yaw.sin_cos();
+            let yaw_true = t.yaw_rad();
+            let (s, c) = yaw_true.sin_cos();
             let dx = f64::from(e.position_m[0]) - t.position_m[0];
             let dy = f64::from(e.position_m[1]) - t.position_m[1];
             let dz = f64::from(e.position_m[2]) - t.position_m[2];
             let q = e.q_wxyz.map(f64::from);
-            let eyaw =
-                (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
-            let mut dpsi = eyaw - yaw;
-            while dpsi > std::f64::consts::PI {
-                dpsi -= 2.0 * std::f64::consts::PI;
-            }
-            while dpsi < -std::f64::consts::PI {
-                dpsi += 2.0 * std::f64::consts::PI;
-            }
+            let dpsi = wrap(yaw(q) - yaw_true);
             let along = c * dx + s * dy;
             let cross = -s * dx + c * dy;
             let upx = |q: [f64; 4]| {

@@ -497,6 +497,22 @@ pub struct CompareArgs {
 }
 
 /// Runs `inlock-sim compare`.
+/// `full` with `KEY=VALUE` overrides of its fields (the `--full` option), checked like a config
+/// file (unknown keys and wrong types are errors naming the override).
+pub fn apply_full_overrides(full: FullConfig, overrides: &[String]) -> Result<FullConfig> {
+    if overrides.is_empty() {
+        return Ok(full);
+    }
+    let mut t = toml::Table::try_from(full).context("serialising the full-mode configuration")?;
+    for o in overrides {
+        crate::scenario::apply_override(&mut t, o)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("--full {o}"))?;
+    }
+    t.try_into()
+        .context("full-mode configuration after --full overrides")
+}
+
 pub fn run_cli(a: &CompareArgs) -> Result<()> {
     let base = match &a.config {
         Some(p) => {
@@ -505,18 +521,7 @@ pub fn run_cli(a: &CompareArgs) -> Result<()> {
         None => Config::paper_default(),
     };
     let mut base = base;
-    if !a.full.is_empty() {
-        let mut t =
-            toml::Table::try_from(base.full).context("serialising the full-mode configuration")?;
-        for o in &a.full {
-            crate::scenario::apply_override(&mut t, o)
-                .map_err(anyhow::Error::msg)
-                .with_context(|| format!("--full {o}"))?;
-        }
-        base.full = t
-            .try_into()
-            .context("full-mode configuration after --full overrides")?;
-    }
+    base.full = apply_full_overrides(base.full, &a.full)?;
     let mut cells = Vec::new();
     for &h in &a.heights {
         for &v in &a.speeds {

@@ -381,16 +381,7 @@ fn main() -> Result<()> {
                 rec.frames.len(),
                 rec.reference.len()
             ));
-            text.push_str(
-                &cal.to_toml_string()
-                    .with_context(|| format!("{}: writing the calibration", out.display()))?,
-            );
-            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
-            }
-            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
-            println!("{}: written", out.display());
+            write_calibration(&out, &text, &cal)?;
             for (j, name) in ["A", "B", "C"].iter().enumerate() {
                 let r = &cal.residuals;
                 println!(
@@ -498,24 +489,15 @@ fn main() -> Result<()> {
                 .with_context(|| format!("loading {}", scenario.display()))?;
             let cal = inlock_sim::compare::calibrate_both(&sc, seed)
                 .with_context(|| format!("{}: calibration", scenario.display()))?;
-            let mut text = String::new();
-            text.push_str(
-                "# InLock calibration: paper-mode curves and full mode's physical model
-",
-            );
-            text.push_str(&format!(
-                "# fitted by: inlock-sim calibrate-both --scenario {} --seed {seed}{}\n",
+            let header = format!(
+                "# InLock calibration: paper-mode curves and full mode's physical model\n\
+                 # fitted by: inlock-sim calibrate-both --scenario {} --seed {seed}{}\n",
                 scenario.display(),
                 set.iter()
                     .map(|s| format!(" --set {s}"))
                     .collect::<String>()
-            ));
-            text.push_str(
-                &cal.to_toml_string()
-                    .with_context(|| format!("{}: writing the calibration", out.display()))?,
             );
-            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
-            println!("{}: written", out.display());
+            write_calibration(&out, &header, &cal)?;
         }
         Cmd::PaperTable {
             scenario,
@@ -786,4 +768,18 @@ fn band_verdict(m: &Metrics) -> String {
             "NOT within ±30 %"
         }
     )
+}
+
+/// Writes a calibration TOML after its comment `header` (creating the folder) and says so.
+fn write_calibration(out: &Path, header: &str, cal: &Calibration) -> Result<()> {
+    let body = cal
+        .to_toml_string()
+        .with_context(|| format!("{}: writing the calibration", out.display()))?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(out, format!("{header}{body}"))
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!("{}: written", out.display());
+    Ok(())
 }

@@ -451,7 +451,8 @@ impl FullEstimator {
         mut report: Option<&mut UpdateReport>,
     ) -> (u32, u32) {
         let x0 = self.ekf.x;
-        let p0 = self.ekf.P;
+        // The prior covariance is needed only for a report (host side): no 9×9 copy on the MCU.
+        let p0 = report.as_ref().map(|_| self.ekf.P);
         let [c, s] = self.cs;
         let tilt = self.tilt_rotation();
         let r = compose(c, s, &tilt);
@@ -513,9 +514,9 @@ impl FullEstimator {
                     - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3])
                     - h_off * (x[IO + j] - x0[IO + j]);
                 // Only for the report (host side): the prior's and the sequential S.
-                let sv = report.as_ref().map(|_| {
+                let sv = p0.as_ref().map(|p0| {
                     (
-                        innovation_var(&p0, &h, IO + j, h_off, var),
+                        innovation_var(p0, &h, IO + j, h_off, var),
                         innovation_var(&self.ekf.P, &h, IO + j, h_off, var),
                     )
                 });

@@ -5,6 +5,13 @@
 //!   project's TOML files with inlock-core's own loaders and stored as postcard bytes, so that
 //!   neither a TOML parser nor the calibration fit takes flash. Override the files with
 //!   `INLOCK_CONFIG` / `INLOCK_CALIBRATION`.
+//!
+//! Defaults: data/config/paper.toml and data/calibration/paper-sim.toml. With feature `full`:
+//! data/config/paper.toml switched to `mode = "full"` (the default `[full]` table, LED measurement
+//! times from this firmware's slot schedule) and data/calibration/full-sim.toml (paper curves and
+//! the fitted physical-model table), so the board starts in full mode and the host can switch to
+//! paper mode and back with SetConfig. Refused at build time: a full-mode configuration in the
+//! paper-only build (it would silently run paper mode), and full mode without a `model` table.
 use std::path::{Path, PathBuf};
 
 fn postcard_file<T: serde::Serialize>(value: &T, path: &Path) {
@@ -22,21 +29,64 @@ fn main() {
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=build.rs");
 
+    let full = std::env::var_os("CARGO_FEATURE_FULL").is_some();
     let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data");
-    let cfg_path = std::env::var_os("INLOCK_CONFIG")
-        .map(PathBuf::from)
+    let cfg_env = std::env::var_os("INLOCK_CONFIG").map(PathBuf::from);
+    let cfg_path = cfg_env
+        .clone()
         .unwrap_or_else(|| data.join("config/paper.toml"));
     let cal_path = std::env::var_os("INLOCK_CALIBRATION")
         .map(PathBuf::from)
-        .unwrap_or_else(|| data.join("calibration/paper-sim.toml"));
+        .unwrap_or_else(|| {
+            data.join(if full {
+                "calibration/full-sim.toml"
+            } else {
+                "calibration/paper-sim.toml"
+            })
+        });
     println!("cargo:rerun-if-env-changed=INLOCK_CONFIG");
     println!("cargo:rerun-if-env-changed=INLOCK_CALIBRATION");
     println!("cargo:rerun-if-changed={}", cfg_path.display());
     println!("cargo:rerun-if-changed={}", cal_path.display());
-    let cfg = inlock_core::Config::load(&cfg_path)
+    let mut cfg = inlock_core::Config::load(&cfg_path)
         .unwrap_or_else(|e| panic!("{}: {e}", cfg_path.display()));
     let cal = inlock_core::Calibration::load(&cal_path)
         .unwrap_or_else(|e| panic!("{}: {e}", cal_path.display()));
+    if full && cfg_env.is_none() {
+        cfg.mode = inlock_core::Mode::Full;
+        cfg.full.led_time_offset_s = firmware_led_time_offsets();
+    }
+    if cfg.mode == inlock_core::Mode::Full {
+        assert!(
+            full,
+            "{}: mode = \"full\", but this build links paper mode only; build with feature \
+             `full` (cargo xtask flash --mode full) or use a paper-mode configuration",
+            cfg_path.display()
+        );
+        assert!(
+            cal.model.is_some(),
+            "{}: full mode needs a calibration with a [model] table (e.g. \
+             data/calibration/full-sim.toml, from inlock-sim calibrate-both)",
+            cal_path.display()
+        );
+        if cfg.full.led_time_offset_s == [0.0; inlock_core::MAX_LEDS] {
+            println!(
+                "cargo:warning={}: full.led_time_offset_s is all zero, but this firmware \
+                 time-multiplexes the LEDs (15 ms slots): {:?} s would match it",
+                cfg_path.display(),
+                firmware_led_time_offsets()
+            );
+        }
+    }
     postcard_file(&cfg, &out.join("config.postcard"));
     postcard_file(&cal, &out.join("calibration.postcard"));
+}
+
+/// LED measurement times relative to the frame time for this firmware's schedule: two 15 ms
+/// slots per frame (inlock-fw-logic `app::SLOT_US`), the frame stamped at the end of the second;
+/// each LED measured at the middle of its slot (-22.5 ms, -7.5 ms).
+fn firmware_led_time_offsets() -> [f32; inlock_core::MAX_LEDS] {
+    const SLOT_US: u64 = 15_000; // inlock_fw_logic::app::SLOT_US
+    const FRAME_END_US: u64 = 2 * SLOT_US;
+    inlock_core::full::config::led_time_offsets(FRAME_END_US, [SLOT_US, FRAME_END_US, 0], 2)
 }

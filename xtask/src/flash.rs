@@ -14,7 +14,44 @@ pub struct FlashArgs {
     /// Write the checked hex file here and stop (no board needed).
     #[arg(long, value_name = "PATH")]
     pub hex_only: Option<PathBuf>,
+    /// Estimator linked into the image: `paper` (paper mode only, fits 64 KiB) or `full` (cargo
+    /// feature `full`: paper and full mode, starting in full mode with
+    /// data/calibration/full-sim.toml; INLOCK_CONFIG / INLOCK_CALIBRATION override the embedded
+    /// files, see firmware/teensy/build.rs).
+    #[arg(long, value_enum, default_value_t = FirmwareMode::Paper)]
+    pub mode: FirmwareMode,
 }
+
+/// Which estimator the firmware image links.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum FirmwareMode {
+    /// `inlock_core::paper::PaperEstimator` only (the default build).
+    #[default]
+    Paper,
+    /// The dispatching `inlock_core::Estimator` (paper + full), cargo feature `full`.
+    Full,
+}
+
+impl FirmwareMode {
+    fn features(self) -> &'static [&'static str] {
+        match self {
+            FirmwareMode::Paper => &[],
+            FirmwareMode::Full => &["--features", "full"],
+        }
+    }
+
+    /// File name of the image (ELF copy and hex) of this mode.
+    fn image_name(self) -> &'static str {
+        match self {
+            FirmwareMode::Paper => "inlock-firmware",
+            FirmwareMode::Full => "inlock-firmware-full",
+        }
+    }
+}
+
+/// Stack the full-mode image needs at most, bytes, measured (see `cargo xtask flash --mode full
+/// --hex-only`'s report and the README): checked against the RAM left by the statics.
+pub const FULL_STACK_BUDGET_BYTES: u32 = 24 * 1024;
 
 /// Flash of the MK20DX256, bytes.
 pub const FLASH_SIZE: u32 = 256 * 1024;
@@ -33,15 +70,45 @@ pub const EXPECTED_FLASH_CONFIG: [u8; 16] = [
 /// Debian's package for the loader.
 const LOADER_INSTALL: &str = "sudo apt-get install teensy-loader-cli";
 
-/// The firmware's release ELF.
-pub fn firmware_elf() -> PathBuf {
-    root().join("firmware/target/thumbv7em-none-eabi/release/inlock-firmware")
+/// The firmware workspace's target folder: firmware/target, or `INLOCK_FIRMWARE_TARGET_DIR`
+/// (passed to cargo as `--target-dir`; lets several people build on one tree).
+pub fn firmware_target_dir() -> PathBuf {
+    std::env::var_os("INLOCK_FIRMWARE_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("firmware/target"))
 }
 
-/// Builds the firmware in release.
+/// The firmware's release ELF (the last build, whichever mode).
+pub fn firmware_elf() -> PathBuf {
+    firmware_target_dir().join("thumbv7em-none-eabi/release/inlock-firmware")
+}
+
+/// Builds the (paper-mode) firmware in release.
 pub fn build_release() -> Result<PathBuf> {
-    sh(firmware_cargo().args(["build", "--release", "-p", "inlock-firmware"]))?;
-    Ok(firmware_elf())
+    build_mode(FirmwareMode::Paper)
+}
+
+/// Builds the firmware of `mode` in release; returns its ELF. The full-mode ELF is copied to
+/// `inlock-firmware-full` beside the other, so both can be inspected after building both.
+pub fn build_mode(mode: FirmwareMode) -> Result<PathBuf> {
+    sh(firmware_cargo()
+        .args(["build", "--release", "-p", "inlock-firmware"])
+        .args(mode.features())
+        .arg("--target-dir")
+        .arg(firmware_target_dir()))?;
+    let elf = firmware_elf();
+    if mode == FirmwareMode::Paper {
+        return Ok(elf);
+    }
+    let copy = elf.with_file_name(mode.image_name());
+    std::fs::copy(&elf, &copy)
+        .with_context(|| format!("copying {} to {}", elf.display(), copy.display()))?;
+    Ok(copy)
+}
+
+/// The default hex path of `mode` (firmware/target/inlock-firmware[-full].hex).
+pub fn default_hex(mode: FirmwareMode) -> PathBuf {
+    firmware_target_dir().join(format!("{}.hex", mode.image_name()))
 }
 
 /// One loadable piece of an image at its load (physical) address.
@@ -266,9 +333,9 @@ pub fn check_handlers(elf_bytes: &[u8], image: &Image) -> Result<()> {
     Ok(())
 }
 
-/// Builds, checks and writes the hex to `path`; returns the checked image.
-pub fn write_checked_hex(path: &Path) -> Result<Image> {
-    let elf = build_release()?;
+/// Builds the image of `mode`, checks it and writes the hex to `path`; returns the checked image.
+pub fn write_checked_hex(path: &Path, mode: FirmwareMode) -> Result<Image> {
+    let elf = build_mode(mode)?;
     let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
     let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
     image
@@ -286,14 +353,40 @@ pub fn write_checked_hex(path: &Path) -> Result<Image> {
     }
     std::fs::write(path, hex).with_context(|| format!("writing {}", path.display()))?;
     eprintln!(
-        "wrote {} ({} bytes of flash, {:.1}% of {} KiB; {} bytes of RAM; FSEC 0xFE)",
+        "wrote {} ({:?} mode image: {} bytes of flash, {:.1}% of {} KiB; {} bytes of static RAM; \
+         FSEC 0xFE)",
         path.display(),
+        mode,
         image.flash_bytes(),
         100.0 * f64::from(image.flash_bytes()) / f64::from(FLASH_SIZE),
         FLASH_SIZE / 1024,
         image.ram_bytes
     );
+    if mode == FirmwareMode::Full {
+        check_full_ram(&image)?;
+    }
     Ok(image)
+}
+
+/// RAM of the MK20DX256, bytes.
+pub const RAM_SIZE: u32 = RAM_END - RAM_START;
+
+/// The full-mode image's statics plus [`FULL_STACK_BUDGET_BYTES`] must fit the RAM (the stack
+/// grows down from the top of SRAM_U, the statics sit at the bottom of SRAM_L).
+fn check_full_ram(image: &Image) -> Result<()> {
+    let need = image.ram_bytes + FULL_STACK_BUDGET_BYTES;
+    ensure!(
+        need <= RAM_SIZE,
+        "full-mode image: {} B of statics + {FULL_STACK_BUDGET_BYTES} B of stack = {need} B > \
+         {RAM_SIZE} B of RAM",
+        image.ram_bytes
+    );
+    eprintln!(
+        "full-mode RAM: {} B statics + {FULL_STACK_BUDGET_BYTES} B stack budget = {need} of \
+         {RAM_SIZE} B",
+        image.ram_bytes
+    );
+    Ok(())
 }
 
 /// Joins segments that touch (as a hex file cannot tell them apart).
@@ -312,8 +405,8 @@ pub fn run(args: &FlashArgs) -> Result<()> {
     let path = args
         .hex_only
         .clone()
-        .unwrap_or_else(|| root().join("firmware/target/inlock-firmware.hex"));
-    write_checked_hex(&path)?;
+        .unwrap_or_else(|| default_hex(args.mode));
+    write_checked_hex(&path, args.mode)?;
     if args.hex_only.is_some() {
         return Ok(());
     }
@@ -323,6 +416,13 @@ pub fn run(args: &FlashArgs) -> Result<()> {
              (or run `cargo xtask provision`), then run `cargo xtask flash` again. \
              The checked hex is at {}",
             path.display()
+        );
+    }
+    if args.mode == FirmwareMode::Full {
+        eprintln!(
+            "full mode: the board starts in full mode; a re-acquisition frame takes ~180 ms \
+             (Status counts the overruns it causes), `SetConfig` with mode = \"paper\" switches \
+             back"
         );
     }
     eprintln!(
@@ -351,7 +451,7 @@ fn loader_reads(path: &Path) -> Result<String> {
 }
 
 fn check_dir() -> PathBuf {
-    root().join("firmware/target/xtask-checks")
+    firmware_target_dir().join("xtask-checks")
 }
 
 /// Checks this subcommand contributes to `cargo xtask test`.
@@ -368,7 +468,7 @@ pub fn test_steps() -> Vec<Step> {
         }),
         Step::new("firmware release build + image checks", |_| {
             let path = check_dir().join("inlock-firmware.hex");
-            let image = write_checked_hex(&path)?;
+            let image = write_checked_hex(&path, FirmwareMode::Paper)?;
             // The handler check must notice a vector that does not point at its handler.
             let elf = std::fs::read(firmware_elf())?;
             let mut wrong = image.clone();
@@ -408,7 +508,7 @@ pub fn test_steps() -> Vec<Step> {
         }),
         Step::external("teensy_loader_cli reads the hex", |_| {
             let path = check_dir().join("inlock-firmware.hex");
-            let image = write_checked_hex(&path)?;
+            let image = write_checked_hex(&path, FirmwareMode::Paper)?;
             let text = loader_reads(&path)?;
             eprintln!("{}", text.trim_end());
             let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
@@ -441,6 +541,53 @@ pub fn test_steps() -> Vec<Step> {
             ensure!(
                 Image::from_ihex(&std::fs::read_to_string(&bad)?).is_err(),
                 "our reader accepted it"
+            );
+            Ok(())
+        }),
+        Step::new("firmware logic tests, feature full (host)", |_| {
+            sh(firmware_cargo().args([
+                "test",
+                "--target",
+                "x86_64-unknown-linux-gnu",
+                "-p",
+                "inlock-fw-logic",
+                "--features",
+                "full",
+            ]))
+        }),
+        Step::new("clippy (firmware, feature full)", |_| {
+            sh(firmware_cargo().args([
+                "clippy",
+                "-p",
+                "inlock-fw-logic",
+                "-p",
+                "inlock-firmware",
+                "--features",
+                "inlock-fw-logic/full,inlock-firmware/full",
+                "--",
+                "-D",
+                "warnings",
+            ]))
+        }),
+        Step::new(
+            "firmware release build, feature full + image checks",
+            |_| {
+                let path = check_dir().join("inlock-firmware-full.hex");
+                let image = write_checked_hex(&path, FirmwareMode::Full)?;
+                let elf = std::fs::read(firmware_elf().with_file_name("inlock-firmware-full"))?;
+                check_handlers(&elf, &image)?;
+                Ok(())
+            },
+        ),
+        Step::external("teensy_loader_cli reads the full-mode hex", |_| {
+            let path = check_dir().join("inlock-firmware-full.hex");
+            let image = write_checked_hex(&path, FirmwareMode::Full)?;
+            let text = loader_reads(&path)?;
+            eprintln!("{}", text.trim_end());
+            let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
+            ensure!(
+                text.contains(&expect),
+                "teensy_loader_cli did not print `{expect}`; it said: {text}"
             );
             Ok(())
         }),

@@ -33,6 +33,13 @@ pub const STATUS_PERIOD_US: u64 = 1_000_000;
 /// Firmware version sent in `Hello`.
 pub const FIRMWARE_VERSION: [u16; 3] = [0, 1, 0];
 
+/// True in builds whose estimator step can take longer than a slot: feature `full`, whose
+/// multi-start (re-)acquisition frame costs ~12.9 M instructions (~179 ms at 72 MHz, twelve
+/// slots). The main loop then feeds the watchdog before every optical step, returns after a late
+/// step so that IMU reads, status frames and host commands go on, and stamps a late IMU read
+/// with the newest passed deadline. The paper-only build (steps < 1 ms) compiles none of it.
+pub const LONG_STEPS: bool = cfg!(feature = "full");
+
 /// Samples per slot at [`SAMPLE_RATE_HZ`].
 pub const SAMPLES_PER_SLOT: u32 = (SLOT_US * SAMPLE_RATE_HZ as u64 / 1_000_000) as u32;
 
@@ -188,15 +195,20 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                             cfg.config_hash
                         ),
                     );
-                } else if self.filter.set_config(&cfg.bytes) {
-                    self.config_hash = hash;
-                    self.send_hello();
                 } else {
-                    self.log(
-                        now_us,
-                        LogLevel::Warn,
-                        format_args!("SetConfig rejected ({} bytes)", cfg.bytes.len()),
-                    );
+                    match self.filter.set_config(&cfg.bytes) {
+                        Ok(()) => {
+                            self.config_hash = hash;
+                            self.send_hello();
+                        }
+                        Err(why) => {
+                            self.log(
+                                now_us,
+                                LogLevel::Warn,
+                                format_args!("SetConfig rejected: {why}"),
+                            );
+                        }
+                    }
                 }
             }
         }
@@ -216,21 +228,42 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                         f.slot_end_us,
                     )));
                 }
+                if LONG_STEPS {
+                    // Each step gets the watchdog's whole timeout, however many are queued.
+                    board.feed_watchdog();
+                }
                 let (mut est, t1) = timed(board, &mut self.steps, || {
                     self.filter.push_optical(&f.frame)
                 });
                 // A frame processed more than a slot after it closed held up the next one.
-                if t1.saturating_sub(slot.end_us) > SLOT_US {
+                let late = t1.saturating_sub(slot.end_us) > SLOT_US;
+                if late {
                     self.health.overran(1);
                 }
                 est.health.insert(self.health.flags());
                 if self.streaming {
                     self.link.send(DeviceMsg::Estimate(EstimateMsg::from(est)));
                 }
+                if LONG_STEPS && late {
+                    // Slots kept arriving during the step: without this the loop could stay
+                    // here (an acquisition that keeps failing takes ~179 ms per frame) and never
+                    // read the IMU, report status or take host commands. The backlog waits for
+                    // the next poll.
+                    break;
+                }
             }
         }
 
-        if let Some(due_us) = self.imu_period.poll(now) {
+        // After a long step the IMU read happens late: read the clock again, and stamp the
+        // sample with the newest deadline that has passed (the BNO055 registers hold its newest
+        // sample), not the first one missed.
+        let (now, imu_due) = if LONG_STEPS {
+            let now = board.now_us();
+            (now, self.imu_period.poll_latest(now))
+        } else {
+            (now, self.imu_period.poll(now))
+        };
+        if let Some(due_us) = imu_due {
             match board.read_imu(due_us) {
                 Ok(sample) => {
                     self.health.imu_ok();
@@ -334,6 +367,9 @@ mod tests {
         fn push_imu(&mut self, _: &ImuSample) -> Health {
             self.imu += 1;
             Health::default()
+        }
+        fn set_config(&mut self, _: &[u8]) -> Result<(), crate::hw::ConfigRejected> {
+            Err(crate::hw::ConfigRejected::Malformed)
         }
         fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
             self.clock.set(self.clock.get() + self.step_cost_us);
@@ -609,6 +645,241 @@ mod tests {
     }
 }
 
+/// The main loop with steps longer than a slot (feature `full`'s multi-start acquisition), on a
+/// board that keeps time the way the Teensy does: one clock, the sampler interrupt running during
+/// the estimator's step, its queue holding 4 slots and dropping the oldest (counted), as in
+/// firmware/teensy/src/main.rs.
+#[cfg(all(test, feature = "full"))]
+mod long_steps {
+    use super::*;
+    use crate::envelope::SlotResult;
+    use inlock_core::{Estimate, ImuSample, OpticalFrame};
+    use std::cell::RefCell;
+    use std::collections::VecDeque;
+    use std::rc::Rc;
+
+    use super::tests::Sink;
+
+    /// Queue depth of main.rs's SLOTS.
+    const QUEUE: usize = 4;
+    /// Sample period, µs.
+    const PERIOD_US: u64 = 1_000_000 / SAMPLE_RATE_HZ as u64;
+    /// The demo's multi-start acquisition frame (12.9 M instructions at 72 MHz), µs.
+    const ACQUISITION_US: u64 = 179_000;
+    /// A full-mode tracking frame (~165 k instructions), µs (a multiple of the sample period).
+    const TRACKING_US: u64 = 2_250;
+
+    #[derive(Default)]
+    struct Rt {
+        t_us: u64,
+        sampler: SlotSampler,
+        slots: VecDeque<SlotResult>,
+        produced: u32,
+        taken: u32,
+        dropped: u32,
+        feeds: Vec<u64>,
+        /// (stamp, time of the read) of each IMU read.
+        imu_reads: Vec<(u64, u64)>,
+    }
+    impl Rt {
+        /// Runs the sampler interrupt for `us`.
+        fn advance(&mut self, us: u64) {
+            for _ in 0..us / PERIOD_US {
+                self.t_us += PERIOD_US;
+                let led = ((self.t_us - 1) / SLOT_US % 2) as usize;
+                let mut raw = [50u16; 6];
+                for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
+                    if pin.led == led {
+                        raw[ch] = 1241;
+                    }
+                }
+                if let Some(s) = self.sampler.on_sample(raw, self.t_us) {
+                    self.produced += 1;
+                    if self.slots.len() == QUEUE {
+                        self.slots.pop_front();
+                        self.dropped += 1;
+                    }
+                    self.slots.push_back(s);
+                }
+            }
+        }
+    }
+    type Shared = Rc<RefCell<Rt>>;
+
+    struct RtBoard(Shared);
+    impl Board for RtBoard {
+        fn now_us(&mut self) -> u64 {
+            self.0.borrow().t_us
+        }
+        fn take_slot(&mut self) -> Option<SlotResult> {
+            let mut rt = self.0.borrow_mut();
+            let s = rt.slots.pop_front();
+            if s.is_some() {
+                rt.taken += 1;
+            }
+            s
+        }
+        fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError> {
+            let mut rt = self.0.borrow_mut();
+            let now = rt.t_us;
+            rt.imu_reads.push((t_us, now));
+            Ok(ImuSample {
+                t_us,
+                gyro_rad_s: [0.0; 3],
+                accel_m_s2: [0.0, 0.0, 9.81],
+            })
+        }
+        fn slots_dropped(&mut self) -> u32 {
+            self.0.borrow().dropped
+        }
+        fn feed_watchdog(&mut self) {
+            let mut rt = self.0.borrow_mut();
+            let now = rt.t_us;
+            rt.feeds.push(now);
+        }
+    }
+
+    /// Optical step `n` costs `cost(n)` µs of board time (the sampler runs meanwhile).
+    struct TimedFilter {
+        rt: Shared,
+        cost: fn(u32) -> u64,
+        optical: u32,
+    }
+    impl Filter for TimedFilter {
+        fn push_imu(&mut self, _: &ImuSample) -> Health {
+            Health::default()
+        }
+        fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
+            let c = (self.cost)(self.optical);
+            self.optical += 1;
+            let mut rt = self.rt.borrow_mut();
+            // A loop that never returns from poll() would run here forever: fail instead.
+            assert!(rt.t_us < 10_000_000, "poll() did not return for 10 s");
+            rt.advance(c);
+            Estimate {
+                t_us: f.t_us,
+                position_m: [0.0; 3],
+                velocity_body_m_s: [0.0; 2],
+                q_wxyz: [1.0, 0.0, 0.0, 0.0],
+                position_cov_m2: [0.0; 9],
+                yaw_var_rad2: 0.0,
+                health: Health::default(),
+            }
+        }
+        fn set_config(&mut self, _: &[u8]) -> Result<(), crate::hw::ConfigRejected> {
+            Err(crate::hw::ConfigRejected::Malformed)
+        }
+    }
+
+    /// Runs the main loop (one poll per sample period of idle time) until `until_us`.
+    fn run(cost: fn(u32) -> u64, until_us: u64) -> (App<TimedFilter, Sink>, Shared) {
+        let rt: Shared = Rc::default();
+        let filter = TimedFilter {
+            rt: rt.clone(),
+            cost,
+            optical: 0,
+        };
+        let mut app = App::new(filter, Sink::default(), 0, 0, 2);
+        let mut board = RtBoard(rt.clone());
+        while rt.borrow().t_us < until_us {
+            rt.borrow_mut().advance(PERIOD_US);
+            app.poll(&mut board);
+        }
+        (app, rt)
+    }
+
+    fn statuses(app: &mut App<TimedFilter, Sink>) -> Vec<inlock_wire::Status> {
+        app.link()
+            .sink_mut()
+            .0
+            .split_inclusive(|&b| b == 0)
+            .filter(|f| f.len() > 1)
+            .filter_map(|f| match inlock_wire::decode::<DeviceMsg>(f).unwrap().msg {
+                DeviceMsg::Status(s) => Some(s),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn acquisition_that_keeps_failing_starves_neither_imu_status_nor_watchdog() {
+        // Every frame is a multi-start acquisition (the beacon seen, never accepted).
+        let (mut app, rt) = run(|_| ACQUISITION_US, 3_000_000);
+        let rt = rt.borrow();
+        let steps = app.filter.optical;
+        assert!(steps >= 15, "{steps} acquisition steps in 3 s");
+        // The watchdog is fed before every step: no gap longer than one step plus one poll
+        // (without the per-step feed two queued frames ran back to back: 358 ms > 250 ms).
+        let worst_gap = rt.feeds.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+        assert!(
+            worst_gap <= ACQUISITION_US + PERIOD_US,
+            "watchdog fed {worst_gap} µs apart"
+        );
+        // The loop returns after each late step: the IMU is read between steps, stamped with
+        // the newest passed deadline (not up to 179 ms in the past).
+        assert!(
+            rt.imu_reads.len() as u32 >= steps - 1,
+            "{} IMU reads for {steps} steps",
+            rt.imu_reads.len()
+        );
+        for &(stamp, now) in &rt.imu_reads {
+            assert!(
+                stamp <= now && now - stamp < IMU_PERIOD_US,
+                "IMU read at {now} stamped {stamp}"
+            );
+        }
+        // Status frames keep coming (once per second), and every lost slot is in them.
+        let st = statuses(&mut app);
+        assert!(st.len() >= 2, "{} status frames in 3 s", st.len());
+        let last = st.last().unwrap();
+        assert!(rt.dropped > 0);
+        assert!(
+            last.overruns >= rt.dropped,
+            "{} overruns reported, {} slots dropped",
+            last.overruns,
+            rt.dropped
+        );
+        assert!(Health(last.health).contains(Health::DEVICE_OVERRUN));
+        assert_eq!(last.step_max_us, ACQUISITION_US as u32);
+        // No slot disappears unaccounted: each is in a frame, counted as dropped, or queued.
+        assert_eq!(
+            rt.produced,
+            rt.taken + rt.dropped + rt.slots.len() as u32,
+            "slots lost without a count"
+        );
+        assert!(rt.taken / 2 >= steps && rt.taken / 2 <= steps + 1);
+    }
+
+    #[test]
+    fn one_acquisition_then_tracking_catches_up_and_stops_overrunning() {
+        let (mut app, rt) = run(
+            |n| if n == 0 { ACQUISITION_US } else { TRACKING_US },
+            3_000_000,
+        );
+        let rt = rt.borrow();
+        // The 179 ms step lost the slots the 4-deep queue could not hold (12 arrived, 4 kept),
+        // and only those.
+        let during = ACQUISITION_US / SLOT_US;
+        assert!(
+            rt.dropped > 0 && u64::from(rt.dropped) <= during,
+            "{} slots dropped",
+            rt.dropped
+        );
+        let st = statuses(&mut app);
+        assert_eq!(st.len(), 3);
+        assert!(st[0].overruns > 0);
+        assert_eq!(
+            st[2].overruns, st[1].overruns,
+            "no overrun once the backlog is drained"
+        );
+        assert!(!Health(st[2].health).contains(Health::DEVICE_OVERRUN));
+        // Every slot that was not dropped made it into a frame: 200 slots in 3 s.
+        assert_eq!(rt.produced, 200);
+        assert_eq!(rt.taken + rt.dropped + rt.slots.len() as u32, 200);
+        assert!(app.filter.optical >= (200 - rt.dropped) / 2 - 1);
+    }
+}
+
 #[cfg(test)]
 mod with_core {
     //! The application with the real estimator: frames in, decodable estimates out.
@@ -666,5 +937,304 @@ mod with_core {
             .expect("a new Hello follows an accepted SetConfig");
         assert_eq!(hello.config_hash, config_hash(&other));
         assert_ne!(hello.config_hash, hash);
+    }
+}
+
+#[cfg(test)]
+mod set_config {
+    //! `SetConfig` in each build: what is accepted, what is refused and with which log text.
+    use super::*;
+    use crate::hw::{CoreFilter, config_hash};
+    use inlock_core::{Calibration, Config, Mode};
+    #[cfg(feature = "full")]
+    use {
+        crate::envelope::SlotResult,
+        inlock_core::{ImuSample, MAX_LEDS, PD_COUNT},
+        std::collections::VecDeque,
+    };
+
+    use super::tests::Sink;
+
+    fn paper_setup() -> (Config, Calibration) {
+        let cfg = Config::paper_default();
+        let cal = Calibration::from_model_grid(&cfg.beacon, &cfg.receiver, cfg.height_m, 1.0)
+            .expect("model calibration");
+        (cfg, cal)
+    }
+
+    /// The host frame carrying `bytes` as a SetConfig (with their correct hash).
+    fn frame_of(bytes: &[u8]) -> Vec<u8> {
+        let mut payload = heapless::Vec::<u8, { inlock_wire::SET_CONFIG_MAX }>::new();
+        payload.extend_from_slice(bytes).unwrap();
+        let msg = inlock_wire::SetConfig {
+            config_hash: crate::link::fnv1a32(&payload),
+            bytes: payload,
+        };
+        let mut buf = [0u8; inlock_wire::HOST_MAX_FRAME_LEN];
+        inlock_wire::encode(
+            &inlock_wire::Frame {
+                seq: 0,
+                msg: HostMsg::SetConfig(msg),
+            },
+            &mut buf,
+        )
+        .unwrap()
+        .to_vec()
+    }
+
+    fn postcard_of(cfg: &Config) -> Vec<u8> {
+        let mut buf = [0u8; inlock_wire::SET_CONFIG_MAX];
+        postcard::to_slice(cfg, &mut buf).unwrap().to_vec()
+    }
+
+    fn messages<F: Filter>(app: &mut App<F, Sink>) -> Vec<DeviceMsg> {
+        let out = std::mem::take(&mut app.link().sink_mut().0);
+        out.split_inclusive(|&b| b == 0)
+            .filter(|f| f.len() > 1)
+            .map(|f| inlock_wire::decode::<DeviceMsg>(f).unwrap().msg)
+            .collect()
+    }
+
+    /// Sends `bytes` as a SetConfig; returns the Hello's config hash if one followed, and the
+    /// log texts.
+    fn send<F: Filter>(app: &mut App<F, Sink>, bytes: &[u8]) -> (Option<u32>, Vec<String>) {
+        messages(app);
+        app.on_rx(&frame_of(bytes), 0);
+        let mut hello = None;
+        let mut logs = Vec::new();
+        for m in messages(app) {
+            match m {
+                DeviceMsg::Hello(h) => hello = Some(h.config_hash),
+                DeviceMsg::Log(l) => logs.push(l.text.to_string()),
+                _ => {}
+            }
+        }
+        (hello, logs)
+    }
+
+    #[test]
+    fn malformed_and_invalid_configurations_are_refused_with_the_reason() {
+        let (cfg, cal) = paper_setup();
+        let mut app = App::new(CoreFilter::new(&cfg, cal), Sink::default(), 0, 1, 2);
+        let (hello, logs) = send(&mut app, &[0xFF; 7]);
+        assert_eq!(hello, None);
+        assert_eq!(logs, ["SetConfig rejected: not a postcard Config"]);
+        let mut bad = cfg.clone();
+        bad.height_m = -1.0;
+        let (hello, logs) = send(&mut app, &postcard_of(&bad));
+        assert_eq!(hello, None);
+        assert_eq!(
+            logs,
+            ["SetConfig rejected: a value is out of range (Config::validate)"]
+        );
+        // A good one still goes through afterwards.
+        let (hello, logs) = send(&mut app, &postcard_of(&cfg));
+        assert_eq!(hello, Some(config_hash(&cfg)));
+        assert!(logs.is_empty(), "{logs:?}");
+    }
+
+    #[cfg(not(feature = "full"))]
+    #[test]
+    fn the_paper_build_refuses_full_mode_and_keeps_running_paper_mode() {
+        let (cfg, cal) = paper_setup();
+        let mut app = App::new(CoreFilter::new(&cfg, cal), Sink::default(), 0, 1, 2);
+        let mut full = cfg.clone();
+        full.mode = Mode::Full;
+        let (hello, logs) = send(&mut app, &postcard_of(&full));
+        assert_eq!(
+            hello, None,
+            "no new Hello: the configuration did not change"
+        );
+        assert_eq!(
+            logs,
+            [
+                "SetConfig rejected: mode full is not linked in this firmware (cargo xtask flash --mode full)"
+            ]
+        );
+        assert_eq!(app.filter.mode(), Mode::Paper);
+    }
+
+    /// The firmware's LED measurement times (two 15 ms slots, frame stamped at the second's end).
+    #[cfg(feature = "full")]
+    fn full_config(cfg: &Config) -> Config {
+        let mut full = cfg.clone();
+        full.mode = Mode::Full;
+        full.full.led_time_offset_s =
+            inlock_core::full::config::led_time_offsets(30_000, [15_000, 30_000, 0], 2);
+        full
+    }
+
+    #[cfg(feature = "full")]
+    fn with_model(cfg: &Config, mut cal: Calibration) -> Calibration {
+        use inlock_core::full::{ModelCalibration, ModelParams};
+        cal.model = Some(ModelCalibration::nominal(ModelParams::from_geometry(
+            &cfg.beacon,
+            &cfg.receiver,
+        )));
+        cal
+    }
+
+    #[cfg(feature = "full")]
+    #[test]
+    fn full_mode_without_a_model_table_is_refused() {
+        let (cfg, cal) = paper_setup();
+        assert!(cal.model.is_none());
+        let mut app = App::new(CoreFilter::new(&cfg, cal), Sink::default(), 0, 1, 2);
+        let (hello, logs) = send(&mut app, &postcard_of(&full_config(&cfg)));
+        assert_eq!(hello, None);
+        assert_eq!(
+            logs,
+            [
+                "SetConfig rejected: mode full needs a model table in the calibration; the embedded one has none"
+            ]
+        );
+        assert_eq!(app.filter.mode(), Mode::Paper);
+    }
+
+    /// A still receiver seeing the beacon's model amplitudes `v`: the sampler gets each LED's
+    /// channels lit in its slot (0 V in the other), the IMU reads level and still.
+    #[cfg(feature = "full")]
+    struct ModelBoard {
+        t_us: u64,
+        raw_on: [u16; 6],
+        sampler: SlotSampler,
+        slots: VecDeque<SlotResult>,
+    }
+    #[cfg(feature = "full")]
+    impl ModelBoard {
+        fn new(v: [[f32; MAX_LEDS]; PD_COUNT]) -> Self {
+            let mut raw_on = [0u16; 6];
+            for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
+                raw_on[ch] = (v[pin.pd][pin.led] / 3.3 * 4095.0).round() as u16;
+            }
+            ModelBoard {
+                t_us: 0,
+                raw_on,
+                sampler: SlotSampler::new(),
+                slots: VecDeque::new(),
+            }
+        }
+        fn advance(&mut self, us: u64) {
+            let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
+            for _ in 0..us / period {
+                self.t_us += period;
+                let led = ((self.t_us - 1) / SLOT_US % 2) as usize;
+                let mut raw = [0u16; 6];
+                for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
+                    if pin.led == led {
+                        raw[ch] = self.raw_on[ch];
+                    }
+                }
+                if let Some(s) = self.sampler.on_sample(raw, self.t_us) {
+                    self.slots.push_back(s);
+                }
+            }
+        }
+    }
+    #[cfg(feature = "full")]
+    impl Board for ModelBoard {
+        fn now_us(&mut self) -> u64 {
+            self.t_us
+        }
+        fn take_slot(&mut self) -> Option<SlotResult> {
+            self.slots.pop_front()
+        }
+        fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError> {
+            Ok(ImuSample {
+                t_us,
+                gyro_rad_s: [0.0; 3],
+                accel_m_s2: [0.0, 0.0, 9.81],
+            })
+        }
+    }
+
+    #[cfg(feature = "full")]
+    #[test]
+    fn set_config_switches_to_full_mode_which_runs_bit_for_bit_and_back_to_paper() {
+        use inlock_core::model::{Pose, amplitudes};
+        let (cfg, cal) = paper_setup();
+        let cal = with_model(&cfg, cal);
+        let full = full_config(&cfg);
+        let mut app = App::new(CoreFilter::new(&cfg, cal.clone()), Sink::default(), 0, 1, 2);
+        assert_eq!(app.filter.mode(), Mode::Paper);
+        let (hello, logs) = send(&mut app, &postcard_of(&full));
+        assert_eq!(hello, Some(config_hash(&full)), "{logs:?}");
+        assert_eq!(app.filter.mode(), Mode::Full);
+
+        // 3 s in front of the beacon.
+        let (x, y) = (0.25f32, 0.35f32);
+        let v = amplitudes(
+            &cfg.beacon,
+            &cfg.receiver,
+            &Pose::level(x, y, -cfg.height_m, 0.4),
+        );
+        assert!(
+            v.iter()
+                .all(|row| row[..2].iter().all(|&a| a > 0.05 && a < 3.2)),
+            "amplitudes within the ADC's range: {v:?}"
+        );
+        let mut board = ModelBoard::new(v);
+        for _ in 0..3_000 {
+            board.advance(1_000);
+            app.poll(&mut board);
+        }
+
+        // The same inputs, as streamed, through inlock_core's own full-mode estimator: the
+        // device's estimates are the same bit for bit (the device only adds its DEVICE_* bits).
+        let device_bits = Health::DEVICE_ADC_SATURATED
+            | Health::DEVICE_IMU_MISSING
+            | Health::DEVICE_I2C_ERROR
+            | Health::DEVICE_OVERRUN;
+        let mut reference = inlock_core::Estimator::try_new(&full, &cal).unwrap();
+        assert_eq!(reference.mode(), Mode::Full);
+        let mut expected = None;
+        let (mut compared, mut initialised) = (0, 0);
+        let mut last = None;
+        for m in messages(&mut app) {
+            match m {
+                DeviceMsg::Imu(s) => {
+                    reference.push_imu(&s.into());
+                }
+                DeviceMsg::Optical(o) => expected = Some(reference.push_optical(&o.into())),
+                DeviceMsg::Estimate(e) => {
+                    let want = expected
+                        .take()
+                        .expect("an estimate follows its optical frame");
+                    let got = inlock_core::Estimate::from(e);
+                    assert_eq!(got.t_us, want.t_us);
+                    let bits = |e: &inlock_core::Estimate| {
+                        e.position_m
+                            .iter()
+                            .chain(&e.velocity_body_m_s)
+                            .chain(&e.q_wxyz)
+                            .chain(&e.position_cov_m2)
+                            .chain([&e.yaw_var_rad2])
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(bits(&got), bits(&want), "estimate at {} µs", got.t_us);
+                    assert_eq!(got.health.0 & !device_bits.0, want.health.0);
+                    compared += 1;
+                    if got.health.contains(Health::INITIALISED) {
+                        initialised += 1;
+                    }
+                    last = Some(got);
+                }
+                _ => {}
+            }
+        }
+        assert_eq!(compared, 100, "3 s of 30 ms frames");
+        // Full mode found the receiver (multi-start on the first frames) and tracks it: within
+        // 1 cm of the truth (noise-free model amplitudes, only quantised to 12 bits: 2 mm seen).
+        assert!(initialised >= 95, "{initialised} of {compared} initialised");
+        let p = last.unwrap().position_m;
+        assert!(
+            (p[0] - x).abs() < 0.01 && (p[1] - y).abs() < 0.01,
+            "full mode at {p:?}, receiver at ({x}, {y})"
+        );
+
+        let (hello, _) = send(&mut app, &postcard_of(&cfg));
+        assert_eq!(hello, Some(config_hash(&cfg)));
+        assert_eq!(app.filter.mode(), Mode::Paper);
     }
 }

@@ -35,9 +35,55 @@ pub trait Filter {
     fn push_imu(&mut self, sample: &ImuSample) -> Health;
     /// One optical frame; returns the estimate after it.
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate;
-    /// Replaces the configuration from its postcard bytes; returns false if they are not one.
-    fn set_config(&mut self, _postcard: &[u8]) -> bool {
-        false
+    /// Replaces the configuration from its postcard bytes, or says why not.
+    fn set_config(&mut self, postcard: &[u8]) -> Result<(), ConfigRejected>;
+}
+
+/// Why a `SetConfig` was refused (its `Display` is the device's log text, after
+/// "SetConfig rejected: "). The texts are fixed strings: they cost the paper image 1xx bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfigRejected {
+    /// The bytes are not the postcard form of an `inlock_core::Config`.
+    Malformed,
+    /// A field is out of range (`Config::validate` fails). The field is not named on the device:
+    /// keeping validate's error texts would cost the paper image 1.8 KB; the host names it (the
+    /// same `Config::validate` runs when a TOML file is loaded).
+    Invalid,
+    /// Full mode asked for, but this is the paper-only build (paper mode is always linked).
+    FullNotLinked,
+    /// Full mode asked for, but the calibration embedded in the image has no `model` table.
+    #[cfg(feature = "full")]
+    NoModelCalibration,
+}
+
+impl ConfigRejected {
+    /// The log text.
+    pub fn text(self) -> &'static str {
+        match self {
+            ConfigRejected::Malformed => "not a postcard Config",
+            ConfigRejected::Invalid => "a value is out of range (Config::validate)",
+            ConfigRejected::FullNotLinked => {
+                "mode full is not linked in this firmware (cargo xtask flash --mode full)"
+            }
+            #[cfg(feature = "full")]
+            ConfigRejected::NoModelCalibration => {
+                "mode full needs a model table in the calibration; the embedded one has none"
+            }
+        }
+    }
+}
+
+impl core::fmt::Display for ConfigRejected {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.text())
+    }
+}
+
+/// The mode's name as in the configuration files (`mode = "paper"`).
+pub fn mode_name(m: inlock_core::Mode) -> &'static str {
+    match m {
+        inlock_core::Mode::Paper => "paper",
+        inlock_core::Mode::Full => "full",
     }
 }
 
@@ -53,26 +99,48 @@ impl<const N: usize> ByteSink for crate::ring::Producer<N> {
     }
 }
 
-/// The paper-mode estimator (`inlock_core::paper::PaperEstimator`) as the application's
-/// [`Filter`], keeping the calibration so that a `SetConfig` from the host can rebuild the
-/// estimator with the new configuration.
+/// The estimator the firmware links. Default build: paper mode only
+/// (`inlock_core::paper::PaperEstimator` used directly rather than the mode-dispatching
+/// `inlock_core::Estimator`, so the linker leaves full mode (~23 KB) out of the 64 KiB image).
+/// Feature `full`: the dispatching `inlock_core::Estimator`, paper and full mode, chosen by
+/// `Config::mode` at start and by every `SetConfig`.
+#[cfg(not(feature = "full"))]
+type Inner = inlock_core::paper::PaperEstimator;
+/// See the paper-only definition.
+#[cfg(feature = "full")]
+type Inner = inlock_core::Estimator;
+
+/// The firmware's estimator as the application's [`Filter`], keeping the calibration so that a
+/// `SetConfig` from the host can rebuild the estimator with the new configuration.
 ///
-/// The firmware runs paper mode only: it uses `PaperEstimator` directly rather than the
-/// mode-dispatching `inlock_core::Estimator`, so the linker leaves full mode (~23 KB) out of
-/// the 64 KiB image. A `SetConfig` asking for another mode is refused.
+/// A `SetConfig` asking for full mode is refused in the paper-only build
+/// ([`ConfigRejected::FullNotLinked`]) and, with feature `full`, when the embedded calibration
+/// has no `model` table (`ConfigRejected::NoModelCalibration`); the running estimator is kept.
 #[derive(Debug, Clone)]
 pub struct CoreFilter {
-    est: inlock_core::paper::PaperEstimator,
+    est: Inner,
     cal: inlock_core::Calibration,
 }
 
 impl CoreFilter {
-    /// An estimator for `cfg` and `cal`.
+    /// An estimator for `cfg` and `cal`. In the paper-only build `cfg.mode` is not looked at
+    /// (the firmware's build script refuses to embed a full-mode configuration into it); with
+    /// feature `full`, full mode without `cal.model` falls back to paper mode (see
+    /// [`CoreFilter::mode`]; the build script refuses that combination too).
     pub fn new(cfg: &inlock_core::Config, cal: inlock_core::Calibration) -> Self {
-        CoreFilter {
-            est: inlock_core::paper::PaperEstimator::new(cfg, &cal),
-            cal,
-        }
+        #[cfg(not(feature = "full"))]
+        let est = inlock_core::paper::PaperEstimator::new(cfg, &cal);
+        #[cfg(feature = "full")]
+        let est = inlock_core::Estimator::new(cfg, &cal);
+        CoreFilter { est, cal }
+    }
+
+    /// The mode running.
+    pub fn mode(&self) -> inlock_core::Mode {
+        #[cfg(not(feature = "full"))]
+        return inlock_core::Mode::Paper;
+        #[cfg(feature = "full")]
+        return self.est.mode();
     }
 }
 
@@ -83,14 +151,26 @@ impl Filter for CoreFilter {
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate {
         self.est.push_optical(frame)
     }
-    fn set_config(&mut self, bytes: &[u8]) -> bool {
-        match postcard::from_bytes::<inlock_core::Config>(bytes) {
-            Ok(cfg) if cfg.mode == inlock_core::Mode::Paper && cfg.validate().is_ok() => {
-                self.est = inlock_core::paper::PaperEstimator::new(&cfg, &self.cal);
-                true
-            }
-            _ => false,
+    fn set_config(&mut self, bytes: &[u8]) -> Result<(), ConfigRejected> {
+        let cfg = postcard::from_bytes::<inlock_core::Config>(bytes)
+            .map_err(|_| ConfigRejected::Malformed)?;
+        #[cfg(not(feature = "full"))]
+        if cfg.mode != inlock_core::Mode::Paper {
+            return Err(ConfigRejected::FullNotLinked);
         }
+        if cfg.validate().is_err() {
+            return Err(ConfigRejected::Invalid);
+        }
+        #[cfg(not(feature = "full"))]
+        {
+            self.est = inlock_core::paper::PaperEstimator::new(&cfg, &self.cal);
+        }
+        #[cfg(feature = "full")]
+        {
+            self.est = inlock_core::Estimator::try_new(&cfg, &self.cal)
+                .map_err(|_| ConfigRejected::NoModelCalibration)?;
+        }
+        Ok(())
     }
 }
 

@@ -74,6 +74,14 @@ impl Periodic {
         Some(due)
     }
 
+    /// As [`Periodic::poll`], but returns the newest deadline that has passed at `now_us` (the
+    /// skipped ones are counted as overruns the same way): the time to stamp a reading taken
+    /// late, which reflects now rather than the first deadline missed.
+    pub fn poll_latest(&mut self, now_us: u64) -> Option<u64> {
+        self.poll(now_us)?;
+        Some(self.next_us - self.period_us)
+    }
+
     /// Deadlines skipped because the loop was more than a period late.
     pub fn overruns(&self) -> u32 {
         self.overruns
@@ -163,6 +171,26 @@ mod tests {
         assert_eq!(p.overruns(), 3);
         assert_eq!(p.next_us(), 60_000);
         assert_eq!(p.poll(59_999), None);
+    }
+
+    #[test]
+    fn poll_latest_returns_the_newest_passed_deadline() {
+        let mut p = Periodic::new(0, 10_000);
+        assert_eq!(p.poll_latest(9_999), None);
+        assert_eq!(
+            p.poll_latest(10_300),
+            Some(10_000),
+            "on time: the deadline itself"
+        );
+        // 179 ms late (a full-mode acquisition step): 20k..180k passed, 180k is the newest;
+        // the 16 between are skipped and counted exactly as poll() counts them.
+        assert_eq!(p.poll_latest(189_000), Some(180_000));
+        assert_eq!(p.overruns(), 16);
+        assert_eq!(p.next_us(), 190_000);
+        let mut q = Periodic::new(0, 10_000);
+        q.poll(10_300);
+        assert_eq!(q.poll(189_000), Some(20_000));
+        assert_eq!(q.overruns(), p.overruns());
     }
 
     #[test]

@@ -126,7 +126,8 @@ fn main() -> ! {
     watchdog::feed();
 
     // The configuration and calibration embedded by build.rs (data/config/paper.toml and
-    // data/calibration/paper-sim.toml, checked when the firmware was built); the host can
+    // data/calibration/paper-sim.toml; with feature `full` paper.toml switched to full mode and
+    // data/calibration/full-sim.toml; checked when the firmware was built); the host can
     // replace the configuration with SetConfig.
     let (Ok(cfg), Ok(cal)) = (
         postcard::from_bytes::<Config>(EMBEDDED_CONFIG),
@@ -135,6 +136,8 @@ fn main() -> ! {
         panic!("embedded configuration or calibration does not decode");
     };
     let filter = CoreFilter::new(&cfg, cal);
+    #[cfg(feature = "full")]
+    let mode = filter.mode();
     watchdog::feed();
 
     let imu_ready = imu.ready();
@@ -169,6 +172,17 @@ fn main() -> ! {
             clocks.pll,
             adc_calibrated,
             if imu_ready { "ok" } else { "missing" }
+        ),
+    );
+
+    #[cfg(feature = "full")]
+    app.log(
+        now,
+        inlock_wire::LogLevel::Info,
+        format_args!(
+            "estimator: {} mode (linked: paper, full), watchdog {} ms",
+            inlock_fw_logic::hw::mode_name(mode),
+            watchdog::TIMEOUT_MS
         ),
     );
 

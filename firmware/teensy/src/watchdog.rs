@@ -4,8 +4,18 @@
 use mk20d7_pac as pac;
 
 /// Time without a refresh before the chip resets, ms (LPO clock, 1 kHz). The longest legitimate
-/// gap is one estimator step plus an IMU read, a few ms; start-up waits refresh it explicitly.
+/// gap is one estimator step plus an IMU read: a few ms in paper mode; start-up waits refresh it
+/// explicitly.
+#[cfg(not(feature = "full"))]
 pub const TIMEOUT_MS: u32 = 250;
+/// Full mode (feature `full`): the longest step is the multi-start (re-)acquisition: 12.9 M
+/// instructions (179 ms at 72 MHz) on the demo with the fitted model (`cargo xtask mcu-bench
+/// --mode full`), 17.8 M (247 ms) measured earlier with the nominal model, so 250 ms would reset
+/// the chip. Its iterations are bounded (8 starts x 25 Levenberg-Marquardt iterations). The loop
+/// feeds the watchdog before every optical step (`inlock_fw_logic::app::LONG_STEPS`), so one
+/// step has the whole timeout: 1 s, four times the worst step measured.
+#[cfg(feature = "full")]
+pub const TIMEOUT_MS: u32 = 1_000;
 
 const UNLOCK_1: u16 = 0xC520;
 const UNLOCK_2: u16 = 0xD928;

@@ -14,6 +14,8 @@ mod i2c;
 mod imu;
 mod panic;
 mod pit;
+#[cfg(feature = "full")]
+mod stack;
 mod startup;
 mod uart;
 mod watchdog;
@@ -100,6 +102,8 @@ impl Board for Teensy {
 
 #[entry]
 fn main() -> ! {
+    #[cfg(feature = "full")]
+    stack::paint();
     let Some(p) = pac::Peripherals::take() else {
         // Only reachable if `main` ran twice; reset rather than run without peripherals.
         cortex_m::peripheral::SCB::sys_reset();
@@ -186,6 +190,8 @@ fn main() -> ! {
         ),
     );
 
+    #[cfg(feature = "full")]
+    let (mut stack_seen, mut stack_check_us) = (0usize, now);
     let mut rx = [0u8; 64];
     loop {
         let n = app.link().sink_mut().read(&mut rx);
@@ -194,5 +200,22 @@ fn main() -> ! {
             app.on_rx(&rx[..n], now);
         }
         app.poll(&mut board);
+        #[cfg(feature = "full")]
+        {
+            // Once a second (a scan of the painted RAM, ~0.5 ms): log a new stack high-water mark.
+            let now = board.now_us();
+            if now >= stack_check_us {
+                stack_check_us = now + 1_000_000;
+                let peak = stack::peak_bytes();
+                if peak > stack_seen {
+                    stack_seen = peak;
+                    app.log(
+                        now,
+                        inlock_wire::LogLevel::Info,
+                        format_args!("stack peak {peak} B of {} B", stack::capacity()),
+                    );
+                }
+            }
+        }
     }
 }

@@ -1033,6 +1033,17 @@ mod set_config {
         assert!(logs.is_empty(), "{logs:?}");
     }
 
+    #[test]
+    fn a_full_mode_set_config_fits_the_uart_receive_ring() {
+        // firmware/teensy/src/uart.rs RX_RING: the interrupt fills it while the main loop is in
+        // a step (up to ~179 ms in full mode), so a whole SetConfig must fit (327 B now).
+        const RX_RING: usize = 512;
+        let mut full = Config::paper_default();
+        full.mode = Mode::Full;
+        let n = frame_of(&postcard_of(&full)).len();
+        assert!(n <= RX_RING, "SetConfig frame {n} B > RX ring {RX_RING} B");
+    }
+
     #[cfg(not(feature = "full"))]
     #[test]
     fn the_paper_build_refuses_full_mode_and_keeps_running_paper_mode() {

@@ -103,6 +103,14 @@ pub fn fnv1a32(bytes: &[u8]) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn config_hash_is_the_wire_crates() {
+        // The host computes SetConfig hashes with inlock_wire::config_hash.
+        for bytes in [&b""[..], b"a", b"foobar", &[0xFF; 300]] {
+            assert_eq!(fnv1a32(bytes), inlock_wire::config_hash(bytes));
+        }
+    }
     use inlock_wire::Status;
 
     #[derive(Debug, Default)]

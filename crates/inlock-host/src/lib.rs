@@ -11,6 +11,7 @@ pub mod replay;
 pub mod ros2;
 pub mod scan;
 pub mod serial;
+pub mod setconfig;
 
 pub use reader::{Event, FrameReader, LinkStats};
 pub use recording::{GroundTruth, Recording, RecordingError, RecordingMeta, RecordingWriter};

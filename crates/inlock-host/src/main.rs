@@ -91,6 +91,27 @@ enum Cmd {
         #[arg(long)]
         strict: bool,
     },
+    /// Send a configuration to the device (SetConfig) and wait for its answer: switches between
+    /// paper and full mode on the full-mode firmware (`cargo xtask flash --mode full`); the
+    /// paper-only firmware refuses full mode and says so.
+    SetConfig {
+        /// Serial port path, or `auto` for the only Teensy / USB-serial port.
+        #[arg(long, default_value = "auto")]
+        port: String,
+        /// Baud rate.
+        #[arg(long, default_value_t = BAUD_RATE)]
+        baud: u32,
+        /// Configuration TOML (e.g. data/config/paper.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Estimator mode (overrides the file's `mode`).
+        #[arg(long, value_parser = ["paper", "full"])]
+        mode: Option<String>,
+        /// Seconds to wait for the device's answer (a full-mode acquisition step delays it by
+        /// ~0.2 s).
+        #[arg(long, default_value_t = 3.0)]
+        timeout: f64,
+    },
     /// Run the complementary filter on an IMU CSV (BROAD format) and write `t_s, qw, qx, qy, qz`.
     Attitude {
         /// IMU CSV with columns t_s, gyr_{x,y,z}_rad_s, acc_{x,y,z}_m_s2 (and ref_q* for --heading-noise).
@@ -156,6 +177,65 @@ fn main() -> Result<()> {
             seed,
             config,
         } => attitude_cmd(&imu, &out, heading_noise, seed, config),
+        Cmd::SetConfig {
+            port,
+            baud,
+            config,
+            mode,
+            timeout,
+        } => set_config_cmd(&port, baud, &config, mode.as_deref(), timeout),
+    }
+}
+
+fn set_config_cmd(
+    port: &str,
+    baud: u32,
+    config: &Path,
+    mode: Option<&str>,
+    timeout_s: f64,
+) -> Result<()> {
+    use inlock_host::setconfig::{self, Answer};
+    let mut cfg = Config::load(config).with_context(|| format!("loading {}", config.display()))?;
+    match mode {
+        Some("full") => cfg.mode = Mode::Full,
+        Some(_) => cfg.mode = Mode::Paper,
+        None => {}
+    }
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+    if setconfig::for_device(&mut cfg) {
+        eprintln!(
+            "full.led_time_offset_s was all zero: using the firmware's slot schedule {:?} s",
+            cfg.full.led_time_offset_s
+        );
+    }
+    anyhow::ensure!(
+        timeout_s.is_finite() && timeout_s > 0.0,
+        "--timeout must be a positive number of seconds"
+    );
+    let path = if port == "auto" {
+        serial::auto_port()
+            .map_err(anyhow::Error::msg)
+            .context("--port auto")?
+    } else {
+        PathBuf::from(port)
+    };
+    let mut tty = serial::open(&path, baud, Duration::from_millis(100))
+        .with_context(|| format!("opening {}", path.display()))?;
+    let answer = setconfig::send(&mut tty, &cfg, Duration::from_secs_f64(timeout_s))
+        .with_context(|| format!("SetConfig to {}", path.display()))?;
+    match answer {
+        Answer::Accepted { config_hash } => {
+            println!(
+                "accepted: the device now runs {} mode (config hash {config_hash:08x})",
+                match cfg.mode {
+                    Mode::Paper => "paper",
+                    Mode::Full => "full",
+                }
+            );
+            Ok(())
+        }
+        Answer::Rejected(text) => anyhow::bail!("the device refused the configuration: {text}"),
     }
 }
 

@@ -174,3 +174,46 @@ pub struct SetConfig {
     /// postcard encoding of `inlock_core` configuration.
     pub bytes: heapless::Vec<u8, SET_CONFIG_MAX>,
 }
+
+/// FNV-1a, 32 bit: the configuration hash of [`SetConfig::config_hash`] and `Hello`.
+pub fn config_hash(bytes: &[u8]) -> u32 {
+    let mut h: u32 = 0x811C_9DC5;
+    for &b in bytes {
+        h ^= u32::from(b);
+        h = h.wrapping_mul(0x0100_0193);
+    }
+    h
+}
+
+impl SetConfig {
+    /// The request carrying `postcard` (the postcard form of an `inlock_core::Config`) with its
+    /// hash; `None` when it is longer than [`SET_CONFIG_MAX`].
+    pub fn from_postcard(postcard: &[u8]) -> Option<SetConfig> {
+        Some(SetConfig {
+            config_hash: config_hash(postcard),
+            bytes: heapless::Vec::from_slice(postcard).ok()?,
+        })
+    }
+}
+
+#[cfg(test)]
+mod set_config_tests {
+    use super::*;
+
+    #[test]
+    fn config_hash_is_fnv1a_32() {
+        // Published FNV-1a 32-bit test vectors.
+        assert_eq!(config_hash(b""), 0x811C_9DC5);
+        assert_eq!(config_hash(b"a"), 0xE40C_292C);
+        assert_eq!(config_hash(b"foobar"), 0xBF9C_F968);
+    }
+
+    #[test]
+    fn from_postcard_hashes_and_bounds_the_bytes() {
+        let m = SetConfig::from_postcard(b"foobar").unwrap();
+        assert_eq!(m.config_hash, 0xBF9C_F968);
+        assert_eq!(&m.bytes[..], b"foobar");
+        assert!(SetConfig::from_postcard(&[0; SET_CONFIG_MAX]).is_some());
+        assert!(SetConfig::from_postcard(&[0; SET_CONFIG_MAX + 1]).is_none());
+    }
+}

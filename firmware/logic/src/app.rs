@@ -35,10 +35,16 @@ pub const FIRMWARE_VERSION: [u16; 3] = [0, 1, 0];
 
 /// True in builds whose estimator step can take longer than a slot: feature `full`, whose
 /// multi-start (re-)acquisition frame costs ~12.9 M instructions (~179 ms at 72 MHz, twelve
-/// slots). The main loop then feeds the watchdog before every optical step, returns after a late
-/// step so that IMU reads, status frames and host commands go on, and stamps a late IMU read
-/// with the newest passed deadline. The paper-only build (steps < 1 ms) compiles none of it.
+/// slots). The main loop then feeds the watchdog before every optical step, returns after a step
+/// that took longer than a slot so that IMU reads, status frames and host commands go on (the
+/// queued frames follow in the next poll), and stamps a late IMU read with the newest passed
+/// deadline. The paper-only build (steps < 1 ms) compiles none of it.
 pub const LONG_STEPS: bool = cfg!(feature = "full");
+
+/// Finished slots the sampler interrupt can queue for the main loop (firmware/teensy main.rs).
+/// Paper image: 4 (two frames). Full image: 16 (240 ms), so that one 179 ms acquisition step
+/// loses no slot: the twelve that arrive meanwhile wait and are estimated in order after it.
+pub const SLOT_QUEUE: usize = if LONG_STEPS { 16 } else { 4 };
 
 /// Samples per slot at [`SAMPLE_RATE_HZ`].
 pub const SAMPLES_PER_SLOT: u32 = (SLOT_US * SAMPLE_RATE_HZ as u64 / 1_000_000) as u32;
@@ -228,10 +234,13 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                         f.slot_end_us,
                     )));
                 }
-                if LONG_STEPS {
+                let t0 = if LONG_STEPS {
                     // Each step gets the watchdog's whole timeout, however many are queued.
                     board.feed_watchdog();
-                }
+                    board.now_us()
+                } else {
+                    0
+                };
                 let (mut est, t1) = timed(board, &mut self.steps, || {
                     self.filter.push_optical(&f.frame)
                 });
@@ -244,11 +253,11 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                 if self.streaming {
                     self.link.send(DeviceMsg::Estimate(EstimateMsg::from(est)));
                 }
-                if LONG_STEPS && late {
+                if LONG_STEPS && t1.saturating_sub(t0) > SLOT_US {
                     // Slots kept arriving during the step: without this the loop could stay
                     // here (an acquisition that keeps failing takes ~179 ms per frame) and never
                     // read the IMU, report status or take host commands. The backlog waits for
-                    // the next poll.
+                    // the next poll (where 2.3 ms tracking steps clear it at once).
                     break;
                 }
             }
@@ -661,7 +670,7 @@ mod long_steps {
     use super::tests::Sink;
 
     /// Queue depth of main.rs's SLOTS.
-    const QUEUE: usize = 4;
+    const QUEUE: usize = SLOT_QUEUE;
     /// Sample period, µs.
     const PERIOD_US: u64 = 1_000_000 / SAMPLE_RATE_HZ as u64;
     /// The demo's multi-start acquisition frame (12.9 M instructions at 72 MHz), µs.
@@ -744,6 +753,8 @@ mod long_steps {
         rt: Shared,
         cost: fn(u32) -> u64,
         optical: u32,
+        /// Frame times, in the order estimated.
+        times: Vec<u64>,
     }
     impl Filter for TimedFilter {
         fn push_imu(&mut self, _: &ImuSample) -> Health {
@@ -752,6 +763,7 @@ mod long_steps {
         fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
             let c = (self.cost)(self.optical);
             self.optical += 1;
+            self.times.push(f.t_us);
             let mut rt = self.rt.borrow_mut();
             // A loop that never returns from poll() would run here forever: fail instead.
             assert!(rt.t_us < 10_000_000, "poll() did not return for 10 s");
@@ -778,6 +790,7 @@ mod long_steps {
             rt: rt.clone(),
             cost,
             optical: 0,
+            times: Vec::new(),
         };
         let mut app = App::new(filter, Sink::default(), 0, 0, 2);
         let mut board = RtBoard(rt.clone());
@@ -857,26 +870,27 @@ mod long_steps {
             3_000_000,
         );
         let rt = rt.borrow();
-        // The 179 ms step lost the slots the 4-deep queue could not hold (12 arrived, 4 kept),
-        // and only those.
-        let during = ACQUISITION_US / SLOT_US;
+        // The twelve slots that arrived during the 179 ms step waited in the 16-deep queue: none
+        // was dropped, and every frame was estimated, in order, 30 ms apart.
+        assert_eq!(rt.dropped, 0);
+        let t = &app.filter.times;
+        assert_eq!(t.len(), 100, "3 s of 30 ms frames");
         assert!(
-            rt.dropped > 0 && u64::from(rt.dropped) <= during,
-            "{} slots dropped",
-            rt.dropped
+            t.windows(2).all(|w| w[1] - w[0] == 2 * SLOT_US),
+            "a frame is missing or out of order: {t:?}"
         );
         let st = statuses(&mut app);
         assert_eq!(st.len(), 3);
+        // The frames estimated late (queued behind the long step) count as overruns.
         assert!(st[0].overruns > 0);
+        assert_eq!(st[0].step_max_us, ACQUISITION_US as u32);
         assert_eq!(
             st[2].overruns, st[1].overruns,
             "no overrun once the backlog is drained"
         );
         assert!(!Health(st[2].health).contains(Health::DEVICE_OVERRUN));
-        // Every slot that was not dropped made it into a frame: 200 slots in 3 s.
         assert_eq!(rt.produced, 200);
-        assert_eq!(rt.taken + rt.dropped + rt.slots.len() as u32, 200);
-        assert!(app.filter.optical >= (200 - rt.dropped) / 2 - 1);
+        assert_eq!(rt.taken, 200);
     }
 }
 

@@ -25,7 +25,7 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use cortex_m::interrupt::Mutex;
 use cortex_m_rt::entry;
 use inlock_core::{Calibration, Config, ImuSample};
-use inlock_fw_logic::app::{App, SAMPLE_RATE_HZ, SlotSampler};
+use inlock_fw_logic::app::{App, SAMPLE_RATE_HZ, SLOT_QUEUE, SlotSampler};
 use inlock_fw_logic::envelope::SlotResult;
 use inlock_fw_logic::hw::{Board, CoreFilter, ImuError};
 use inlock_fw_logic::link::fnv1a32;
@@ -39,8 +39,9 @@ struct Sampling {
 }
 
 static SAMPLING: Mutex<RefCell<Option<Sampling>>> = Mutex::new(RefCell::new(None));
-/// Finished slots waiting for the main loop (two frames' worth).
-static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult, 4>>> =
+/// Finished slots waiting for the main loop (`app::SLOT_QUEUE`: two frames' worth in the paper
+/// image, 240 ms in the full image, longer than its acquisition step).
+static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult, SLOT_QUEUE>>> =
     Mutex::new(RefCell::new(heapless::Deque::new()));
 static SLOTS_DROPPED: AtomicU32 = AtomicU32::new(0);
 

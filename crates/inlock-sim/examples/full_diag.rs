@@ -41,6 +41,8 @@ fn main() -> Result<()> {
     let cal_sc = Scenario::load("data/scenarios/calibration.toml".as_ref(), &set)?;
     let sc = Scenario::load("data/scenarios/default.toml".as_ref(), &set)?;
     let mut acc = Acc::default();
+    // Height error RMS per 10 s of tracking (how it evolves as the offsets are learnt).
+    let mut bins = [(0.0f64, 0.0f64); 8];
     for seed in 0..seeds {
         let mut cal = calibrate_both(&cal_sc, 1001 + 2 * seed)?;
         if std::env::var_os("NOMINAL").is_some() {
@@ -57,7 +59,41 @@ fn main() -> Result<()> {
         cfg.full = apply_full_overrides(full_config_for(&sc, &out, &cfg.full), &full_set)?;
         let mut est = Estimator::try_new(&cfg, &cal).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut t0 = None;
-        for e in out.inputs().iter().filter_map(|i| est.push(i)) {
+        let trace = std::env::var_os("TRACE").is_some() && seed == 0;
+        for input in out.inputs().iter() {
+            let Some(e) = est.push(input) else {
+                continue;
+            };
+            if trace && e.t_us % 2_000_000 < 30_000 {
+                let tf = est.as_full().map(|f| (*f.tilt_filter(), f.state()));
+                if let (Some((tf, x)), Some(t)) = (tf, interpolate(&out.truth, e.t_us, 50_000)) {
+                    println!(
+                        "t {:5.1}  dz cm {:6.2}  c {:7.4}  offsets mV {:6.3} {:6.3} {:6.3}",
+                        e.t_us as f64 * 1e-6,
+                        (f64::from(x[2]) - t.position_m[2]) * 100.0,
+                        x[4],
+                        x[6] * 1e3,
+                        x[7] * 1e3,
+                        x[8] * 1e3
+                    );
+                    let q = t.q_wxyz;
+                    let ut = [
+                        2.0 * (q[1] * q[3] - q[0] * q[2]),
+                        2.0 * (q[2] * q[3] + q[0] * q[1]),
+                    ];
+                    let u = tf.up_body();
+                    println!(
+                        "t {:5.1}  u-err mrad {:7.2} {:7.2}  accel bias {:7.3} {:7.3}  gyro bias mrad/s {:6.2} {:6.2}",
+                        e.t_us as f64 * 1e-6,
+                        (f64::from(u[0]) - ut[0]) * 1e3,
+                        (f64::from(u[1]) - ut[1]) * 1e3,
+                        tf.accel_bias_m_s2()[0],
+                        tf.accel_bias_m_s2()[1],
+                        tf.bias_rad_s()[0] * 1e3,
+                        tf.bias_rad_s()[1] * 1e3,
+                    );
+                }
+            }
             if !e.health.contains(Health::INITIALISED) {
                 continue;
             }
@@ -86,6 +122,9 @@ fn main() -> Result<()> {
             let ue = upx(q);
             let ut = upx(t.q_wxyz);
             let r = [along, cross, dz, dpsi, ue[0] - ut[0], ut[0]];
+            let b = ((((e.t_us - t0) as f64) * 1e-6 / 10.0) as usize).min(bins.len() - 1);
+            bins[b].0 += 1.0;
+            bins[b].1 += dz * dz;
             acc.n += 1.0;
             for ((s, s2), v) in acc.s.iter_mut().zip(acc.s2.iter_mut()).zip(r) {
                 *s += v;
@@ -112,5 +151,11 @@ fn main() -> Result<()> {
             sd * scale[k]
         );
     }
+    let rms: Vec<String> = bins
+        .iter()
+        .filter(|b| b.0 > 0.0)
+        .map(|b| format!("{:.2}", (b.1 / b.0).sqrt() * 100.0))
+        .collect();
+    println!("height RMS cm per 10 s: {}", rms.join(" "));
     Ok(())
 }

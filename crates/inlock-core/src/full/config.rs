@@ -52,11 +52,15 @@ pub struct FullConfig {
     /// Use the tilt filter's roll and pitch in the measurement model (`false`: assume the
     /// receiver level, for floors flatter than the accelerometer's bias).
     pub use_imu_tilt: bool,
-    /// Time constant of the accelerometer-bias estimate (the slow body-frame mean of the tilt),
-    /// s; 0 = no bias removal.
+    /// Time constant of the accelerometer-bias estimate, s (the tilt filter removes the bias
+    /// from every sample and learns it as the slow integral of the body-frame tilt, see
+    /// [`super::tilt`]; a world-fixed slope turns with the robot and is not taken for bias);
+    /// 0 = no bias removal.
     pub accel_bias_tau_s: f32,
-    /// The tilt filter's roll and pitch are used only once the bias estimate has averaged this
-    /// long, s (before, the receiver is taken as level).
+    /// The tilt filter's roll and pitch are used only once the bias estimate has been learnt
+    /// this long, s (before, the receiver is taken as level). Learning starts with the offsets,
+    /// `offset_learn_after_s` after a (re-)initialisation, when the robot's own acceleration is
+    /// known.
     pub accel_bias_min_average_s: f32,
     /// Tilts (after the bias removal) are scaled by `t² / (t² + t0²)` with this `t0`, rad: below
     /// the tilt filter's own error they are shrunk toward level; 0 = use them as they are.
@@ -97,7 +101,7 @@ impl Default for FullConfig {
             gain_drift_tau_s: 5.0,
             offset_uncertainty_v: 0.002,
             offset_walk_v: 1e-5,
-            offset_learn_after_s: 3.0,
+            offset_learn_after_s: 0.5,
             position_noise_m: 0.002,
             height_noise_m: 0.002,
             yaw_noise_rad: 0.003,
@@ -105,7 +109,7 @@ impl Default for FullConfig {
             model_noise_ln: 0.003,
             noise_scale: 1.0,
             use_imu_tilt: true,
-            accel_bias_tau_s: 30.0,
+            accel_bias_tau_s: 3.0,
             accel_bias_min_average_s: 10.0,
             tilt_shrink_rad: 0.02,
             tilt_kp: 1.0,

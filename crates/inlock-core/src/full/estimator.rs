@@ -7,7 +7,7 @@ use super::config::{FullConfig, ModelCalibration};
 use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::rotation;
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
-use super::tilt::{TiltFilter, tilt_quaternion};
+use super::tilt::{TiltFilter, TiltGains, tilt_quaternion};
 use crate::types::{
     Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT, RowStatus, UpdateReport,
     UpdateRow, UpdateRowKind,
@@ -56,13 +56,13 @@ pub struct FullEstimator {
     yaw_bias_rad_s: f32,
     /// Time since the previous optical update, s.
     last_dt_s: f32,
-    /// Body-frame mean of the tilt filter's horizontal up components (accelerometer bias / g).
-    up_bias: [f32; 2],
+    /// Gains of the tilt filter (from the configuration).
+    tilt_gains: TiltGains,
     /// Time since the last (re-)initialisation, s.
     tracked_s: f32,
     /// The last update's prior (for [`FullEstimator::last_update`]).
     prior: Prior,
-    /// Time the bias estimate has averaged over, s.
+    /// Time the accelerometer-bias estimate has run, s.
     up_bias_s: f32,
     /// Bias-corrected yaw rate over the last prediction interval, rad/s.
     frame_rate_rad_s: f32,
@@ -99,7 +99,16 @@ impl FullEstimator {
             yaw_bias_rad_s: 0.0,
             last_dt_s: 0.0,
             frame_rate_rad_s: 0.0,
-            up_bias: [0.0; 2],
+            tilt_gains: TiltGains {
+                kp: cfg.tilt_kp,
+                ki: cfg.tilt_ki,
+                accel_bias_gain_per_s: if cfg.accel_bias_tau_s > 0.0 {
+                    1.0 / cfg.accel_bias_tau_s
+                } else {
+                    0.0
+                },
+                accel_gate_m_s2: cfg.accel_gate_m_s2,
+            },
             tracked_s: 0.0,
             prior: Prior {
                 t_us: 0,
@@ -128,12 +137,17 @@ impl FullEstimator {
         }
     }
 
+    /// The attitude filter (tilt, gyroscope and accelerometer bias estimates).
+    pub fn tilt_filter(&self) -> &TiltFilter {
+        &self.tilt
+    }
+
     /// What the estimator did so far.
     pub fn stats(&self) -> FullStats {
         self.stats
     }
 
-    /// The EKF state `[x, y, z, yaw, v_x, v_y]`.
+    /// The EKF state `[x, y, z, yaw, c, v, o_A, o_B, o_C]` (see [`super::ekf`]).
     pub fn state(&self) -> [f32; N] {
         self.ekf.x
     }
@@ -192,15 +206,20 @@ impl FullEstimator {
             [0.0, 0.0]
         };
         let kin = [self.fwd_accel_m_s2 - wz * vy, wz * vx, 0.0];
-        let rate = self.tilt.update(
-            s.gyro_rad_s,
-            s.accel_m_s2,
-            kin,
-            dt,
-            self.cfg.tilt_kp,
-            self.cfg.tilt_ki,
-            self.cfg.accel_gate_m_s2,
-        );
+        // The biases are learnt only while the robot's own acceleration is known (the track has
+        // settled): before, a start from rest reads as an accelerometer bias of ~0.5 m/s² and a
+        // gyroscope bias of ~4 mrad/s.
+        let learn_bias = self.initialised && self.tracked_s >= self.cfg.offset_learn_after_s;
+        let mut gains = self.tilt_gains;
+        if learn_bias {
+            self.up_bias_s += dt;
+        } else {
+            gains.accel_bias_gain_per_s = 0.0;
+            gains.ki = 0.0;
+        }
+        let rate = self
+            .tilt
+            .update(s.gyro_rad_s, s.accel_m_s2, kin, dt, &gains);
         self.yaw_accum_rad += rate * dt;
         self.imu_dt_accum_s += dt;
         h
@@ -212,40 +231,23 @@ impl FullEstimator {
         [self.ekf.x[IV] - rate * o[1], rate * o[0]]
     }
 
-    /// The tilt filter's attitude with the accelerometer bias removed.
+    /// The tilt filter's attitude (its accelerometer bias already removed), as used by the
+    /// measurement model.
     ///
-    /// A bias `b` tilts the measured gravity by `b / g` (0.39 m/s² is 2.3°, ten times the floor's
-    /// slopes) and is fixed in the body frame, while the floor's slopes seen from the body turn
-    /// with the heading and average out as the robot drives around. So the slow body-frame mean
-    /// of the horizontal up components (time constant `accel_bias_tau_s`, started from the first
-    /// first as a running mean) is taken as the bias and removed.
-    fn level_tilt(&mut self, dt: f32) -> [f32; 4] {
+    /// Until the bias estimate has learnt for `accel_bias_min_average_s` the
+    /// receiver is taken as level: an unremoved bias (≈ 40 mrad) is worse than the floor's
+    /// slopes (≈ 5 mrad). Tilts well below the filter's own error (vibration, imperfectly
+    /// removed centripetal acceleration) are shrunk toward level, larger ones (ramps) pass.
+    fn level_tilt(&self) -> [f32; 4] {
         let u = self.tilt.up_body();
         if !self.tilt.initialised() || !(self.cfg.accel_bias_tau_s > 0.0) {
             return self.tilt.tilt_quaternion();
         }
-        // The filter starts from one accelerometer sample and converges with time constant
-        // 1 / tilt_kp; its first seconds are not averaged. Then a running mean for the first `tau`
-        // seconds, then an exponential one.
-        self.up_bias_s += dt;
-        let settle = 5.0 / self.cfg.tilt_kp.max(0.1);
-        if self.up_bias_s > settle {
-            let n = (self.up_bias_s - settle).min(self.cfg.accel_bias_tau_s);
-            let a = (dt / n).min(1.0);
-            let b = &mut self.up_bias;
-            b[0] += a * (u[0] - b[0]);
-            b[1] += a * (u[1] - b[1]);
-        }
-        // Until the mean has averaged long enough the receiver is taken as level: an unremoved
-        // bias (≈ 40 mrad) is worse than the floor's slopes (≈ 5 mrad).
-        if !(self.up_bias_s - settle >= self.cfg.accel_bias_min_average_s) {
+        if !(self.up_bias_s >= self.cfg.accel_bias_min_average_s) {
             return [1.0, 0.0, 0.0, 0.0];
         }
-        let b = self.up_bias;
-        let (mut cx, mut cy) = (u[0] - b[0], u[1] - b[1]);
-        // Tilts well below the filter's own error (vibration, imperfectly removed centripetal
-        // acceleration: ~5-10 mrad at 0.5 m/s) are shrunk toward level, larger ones (ramps) pass:
-        // scale t² / (t² + t0²).
+        let (mut cx, mut cy) = (u[0], u[1]);
+        // Scale t² / (t² + t0²).
         let t0 = self.cfg.tilt_shrink_rad;
         let t2 = cx * cx + cy * cy;
         if t0 > 0.0 {
@@ -478,8 +480,8 @@ impl FullEstimator {
         let mut ch = [[None; MAX_LEDS]; PD_COUNT];
         eval_all(&self.pre, [x0[IX], x0[IY], x0[IZ]], &rot, &shift, &mut ch);
         let (mut used, mut gated) = (0u32, 0u32);
-        // The offsets are learnt only once the track has settled: fitted to an initial transient
-        // they would lock in wrong (they hardly change afterwards).
+        // The offsets are learnt only once the track has settled (half a second): fitted to the
+        // initialisation's transient they would lock in wrong (they hardly change afterwards).
         let learn_offsets = self.tracked_s >= self.cfg.offset_learn_after_s;
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
@@ -506,9 +508,16 @@ impl FullEstimator {
                     wrap(x[IPSI] - x0[IPSI]),
                 ];
                 // The common log gain enters with unit weight: its current value, not a change.
-                // ln(v - o) moves by -(o - o0) / v when the offset estimate moves from o0.
-                let h_off = if learn_offsets { 1.0 / m.v[j][i] } else { 0.0 };
+                // ln(v - o) moves by -(o - o0) / V when the offset estimate moves from o0, with V
+                // the *predicted* amplitude v·e^-(r0 - c) ≈ v (1 - (r0 - c)): with the measured v
+                // the slope would correlate with the noise, and that correlation drags the
+                // three offsets together by millivolts over a minute (2 cm of height at 3 m).
                 let r0 = cj.residual(m.v[j][i]);
+                let h_off = if learn_offsets {
+                    (1.0 + r0 - x0[IC]) / m.v[j][i]
+                } else {
+                    0.0
+                };
                 let nu = r0
                     - x[IC]
                     - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3])
@@ -584,7 +593,7 @@ impl FullEstimator {
             self.initialised = false;
         }
         self.frame_tilt_q = if self.cfg.use_imu_tilt {
-            self.level_tilt(dt)
+            self.level_tilt()
         } else {
             [1.0, 0.0, 0.0, 0.0]
         };

@@ -7,6 +7,16 @@
 //! accelerometer correction, MODEL.md §6 step 3, restricted to tilt). Yaw is not kept here: the
 //! full-mode EKF estimates it jointly with the position, so this filter hands it the yaw rate
 //! about world z, `u · (ω - b)`.
+//!
+//! The accelerometer's own bias (±0.4 m/s² on the BNO055, 40 mrad of false tilt) is a third
+//! state, fixed in the body frame and removed from every sample before the correction, so that
+//! the filter tracks the true up vector. A body-fixed bias and a world-fixed tilt differ only in
+//! how they turn with the robot, and that alone leaves the pair weakly observable (at constant
+//! yaw rate one combination with the gyro bias is not observable at all). So the bias is learnt
+//! from the assumption the floor gives: its slopes seen from the body average out as the robot
+//! drives around, so a persistent body-frame tilt is bias (a slow integral of `u`'s horizontal
+//! part). Removing the bias only afterwards, from the mean of `u`, is not enough: the biased
+//! filter lags in every turn by `r·kp/(kp + iω)` (20 mrad at 2 rad/s).
 
 /// Gravity, m/s².
 pub const G_M_S2: f32 = 9.806_65;
@@ -16,6 +26,7 @@ pub const G_M_S2: f32 = 9.806_65;
 pub struct TiltFilter {
     up_body: [f32; 3],
     bias_rad_s: [f32; 3],
+    accel_bias_m_s2: [f32; 2],
     initialised: bool,
 }
 
@@ -24,6 +35,7 @@ impl Default for TiltFilter {
         TiltFilter {
             up_body: [0.0, 0.0, 1.0],
             bias_rad_s: [0.0; 3],
+            accel_bias_m_s2: [0.0; 2],
             initialised: false,
         }
     }
@@ -62,6 +74,11 @@ impl TiltFilter {
         self.bias_rad_s
     }
 
+    /// Estimated accelerometer bias along body x and y, m/s².
+    pub fn accel_bias_m_s2(&self) -> [f32; 2] {
+        self.accel_bias_m_s2
+    }
+
     /// One IMU step: `gyro` rad/s and `accel` m/s² in the body frame, `kin_accel` the body's own
     /// acceleration in the body frame (m/s²), `dt` s. Returns the yaw rate about world z, rad/s.
     #[allow(clippy::too_many_arguments)]
@@ -71,15 +88,15 @@ impl TiltFilter {
         accel: [f32; 3],
         kin_accel: [f32; 3],
         dt: f32,
-        kp: f32,
-        ki: f32,
-        accel_gate_m_s2: f32,
+        gains: &TiltGains,
     ) -> f32 {
+        let ab = self.accel_bias_m_s2;
         let f = [
-            accel[0] - kin_accel[0],
-            accel[1] - kin_accel[1],
+            accel[0] - kin_accel[0] - ab[0],
+            accel[1] - kin_accel[1] - ab[1],
             accel[2] - kin_accel[2],
         ];
+        let (kp, ki, accel_gate_m_s2) = (gains.kp, gains.ki, gains.accel_gate_m_s2);
         // Gate on |f|² (no square root for rejected samples).
         let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
         let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
@@ -122,6 +139,12 @@ impl TiltFilter {
         let u = [u[0] * k, u[1] * k, u[2] * k];
         if u.iter().all(|v| v.is_finite()) && u[2] > -2.0 {
             self.up_body = u;
+            // A persistent body-frame tilt is accelerometer bias (m/s² per unit of tilt: g).
+            let kb = gains.accel_bias_gain_per_s * G_M_S2 * dt;
+            for a in 0..2 {
+                let b = self.accel_bias_m_s2[a] + kb * u[a];
+                self.accel_bias_m_s2[a] = b.clamp(-2.0, 2.0);
+            }
         }
         yaw_rate
     }
@@ -131,6 +154,19 @@ impl TiltFilter {
     pub fn tilt_quaternion(&self) -> [f32; 4] {
         tilt_quaternion(self.up_body)
     }
+}
+
+/// Gains of [`TiltFilter::update`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltGains {
+    /// Proportional gain, rad/s per unit error.
+    pub kp: f32,
+    /// Gyro-bias integral gain, rad/s² per unit error.
+    pub ki: f32,
+    /// Accelerometer-bias integral gain, 1/s (0: no bias estimate).
+    pub accel_bias_gain_per_s: f32,
+    /// Samples whose specific-force norm differs from g by more than this do not correct, m/s².
+    pub accel_gate_m_s2: f32,
 }
 
 /// The shortest rotation (body → level) taking the body-frame up vector `u` onto `+z`.

@@ -206,6 +206,14 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                         Ok(()) => {
                             self.config_hash = hash;
                             self.send_hello();
+                            if LONG_STEPS && let Some(mode) = self.filter.mode_name() {
+                                // The full image can switch modes: say which one runs now.
+                                self.log(
+                                    now_us,
+                                    LogLevel::Info,
+                                    format_args!("SetConfig accepted: {mode} mode"),
+                                );
+                            }
                         }
                         Err(why) => {
                             self.log(
@@ -1044,7 +1052,11 @@ mod set_config {
         // A good one still goes through afterwards.
         let (hello, logs) = send(&mut app, &postcard_of(&cfg));
         assert_eq!(hello, Some(config_hash(&cfg)));
-        assert!(logs.is_empty(), "{logs:?}");
+        if LONG_STEPS {
+            assert_eq!(logs, ["SetConfig accepted: paper mode"]);
+        } else {
+            assert!(logs.is_empty(), "{logs:?}");
+        }
     }
 
     #[test]
@@ -1184,6 +1196,7 @@ mod set_config {
         assert_eq!(app.filter.mode(), Mode::Paper);
         let (hello, logs) = send(&mut app, &postcard_of(&full));
         assert_eq!(hello, Some(config_hash(&full)), "{logs:?}");
+        assert_eq!(logs, ["SetConfig accepted: full mode"]);
         assert_eq!(app.filter.mode(), Mode::Full);
 
         // 3 s in front of the beacon.
@@ -1258,8 +1271,9 @@ mod set_config {
             "full mode at {p:?}, receiver at ({x}, {y})"
         );
 
-        let (hello, _) = send(&mut app, &postcard_of(&cfg));
+        let (hello, logs) = send(&mut app, &postcard_of(&cfg));
         assert_eq!(hello, Some(config_hash(&cfg)));
+        assert_eq!(logs, ["SetConfig accepted: paper mode"]);
         assert_eq!(app.filter.mode(), Mode::Paper);
     }
 }

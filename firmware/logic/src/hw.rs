@@ -37,6 +37,10 @@ pub trait Filter {
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate;
     /// Replaces the configuration from its postcard bytes, or says why not.
     fn set_config(&mut self, postcard: &[u8]) -> Result<(), ConfigRejected>;
+    /// The estimator mode running, for the log (`"paper"`, `"full"`), if the filter has modes.
+    fn mode_name(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// Why a `SetConfig` was refused (its `Display` is the device's log text, after
@@ -150,6 +154,9 @@ impl Filter for CoreFilter {
     }
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate {
         self.est.push_optical(frame)
+    }
+    fn mode_name(&self) -> Option<&'static str> {
+        Some(mode_name(self.mode()))
     }
     fn set_config(&mut self, bytes: &[u8]) -> Result<(), ConfigRejected> {
         let cfg = postcard::from_bytes::<inlock_core::Config>(bytes)

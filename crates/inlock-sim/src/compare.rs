@@ -17,7 +17,7 @@ use anyhow::{Context, Result};
 use inlock_core::calibration::Calibration;
 use inlock_core::config::{Config, Mode};
 use inlock_core::full::fit::{FitOptions as ModelFitOptions, ModelSample, fit_model};
-use inlock_core::full::{FullConfig, ModelParams};
+use inlock_core::full::{FullConfig, ModelCalibration, ModelParams};
 use inlock_core::{Estimate, Estimator, Health, Input, MAX_LEDS};
 use rayon::prelude::*;
 
@@ -219,16 +219,16 @@ pub fn led_time_offsets(f: &inlock_core::OpticalFrame, ends: [u64; 3]) -> [f32; 
     inlock_core::full::config::led_time_offsets(f.t_us, ends, f.led_count)
 }
 
-/// Full mode's calibration samples from a calibration run: one sample per LED and frame, paired
-/// with the reference at that LED's slot centre (time multiplexing samples the LEDs at
-/// different poses); every `stride`-th frame.
-pub fn model_samples(out: &SimOutput, reference: &[Truth], stride: usize) -> Vec<ModelSample> {
+/// Full mode's calibration samples from a calibration run's optical frames (with their slot end
+/// times, as on the wire): one sample per LED and frame, paired with the reference at that LED's
+/// slot centre (time multiplexing samples the LEDs at different poses); every `stride`-th frame.
+pub fn model_samples<'a>(
+    frames: impl IntoIterator<Item = (&'a inlock_core::OpticalFrame, [u64; 3])>,
+    reference: &[Truth],
+    stride: usize,
+) -> Vec<ModelSample> {
     let mut v = Vec::new();
-    let frames = out.events.iter().filter_map(|e| match e {
-        Event::Optical(f, ends) => Some((*f, *ends)),
-        _ => None,
-    });
-    for (k, (f, ends)) in frames.enumerate() {
+    for (k, (f, ends)) in frames.into_iter().enumerate() {
         if k % stride.max(1) != 0 {
             continue;
         }
@@ -262,6 +262,28 @@ pub fn model_samples(out: &SimOutput, reference: &[Truth], stride: usize) -> Vec
     v
 }
 
+/// Full mode's physical model fitted to calibration samples, starting from the nominal geometry
+/// `init`; amplitudes at or above `saturation_v` are not used.
+pub fn fit_physical_model(
+    samples: &[ModelSample],
+    init: &ModelParams,
+    saturation_v: f32,
+) -> Result<ModelCalibration> {
+    let opt = ModelFitOptions {
+        // Demodulator offsets are redrawn every run: they are fitted (so that the calibration
+        // run's own offsets do not bend the gains and widths) but not carried over.
+        fit_offsets: true,
+        // The beacon's gain drifts (optics.gain_drift_std in the twin): profile it out per frame.
+        profile_common_gain: true,
+        saturation_v,
+        ..ModelFitOptions::default()
+    };
+    let mut model =
+        fit_model(samples, init, &opt).map_err(|e| anyhow::anyhow!("model fit: {e}"))?;
+    model.params.offset_v = [[0.0; MAX_LEDS]; inlock_core::PD_COUNT];
+    Ok(model)
+}
+
 /// Both calibrations from one calibration run: the paper's curves and the physical model.
 pub fn calibrate_both(cal_sc: &Scenario, seed: u64) -> Result<Calibration> {
     let out = simulate(cal_sc, seed);
@@ -280,19 +302,16 @@ pub fn calibrate_both(cal_sc: &Scenario, seed: u64) -> Result<Calibration> {
     )
     .map_err(|e| anyhow::anyhow!("paper calibration: {e}"))?;
     let init = ModelParams::from_geometry(&g.beacon, &g.receiver);
-    let opt = ModelFitOptions {
-        // Demodulator offsets are redrawn every run: they are fitted (so that the calibration
-        // run's own offsets do not bend the gains and widths) but not carried over.
-        fit_offsets: true,
-        // The twin's beacon gain drifts (optics.gain_drift_std): profile it out per frame.
-        profile_common_gain: true,
-        saturation_v: (cal_sc.optics.adc_full_scale_v - 0.01) as f32,
-        ..ModelFitOptions::default()
-    };
-    let samples = model_samples(&out, &reference, 2);
-    let mut model =
-        fit_model(&samples, &init, &opt).map_err(|e| anyhow::anyhow!("model fit: {e}"))?;
-    model.params.offset_v = [[0.0; MAX_LEDS]; inlock_core::PD_COUNT];
+    let frames = out.events.iter().filter_map(|e| match e {
+        Event::Optical(f, ends) => Some((f, *ends)),
+        _ => None,
+    });
+    let samples = model_samples(frames, &reference, 2);
+    let model = fit_physical_model(
+        &samples,
+        &init,
+        (cal_sc.optics.adc_full_scale_v - 0.01) as f32,
+    )?;
     cal.model = Some(model);
     Ok(cal)
 }

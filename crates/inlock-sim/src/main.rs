@@ -72,13 +72,17 @@ enum Cmd {
         config: Option<PathBuf>,
     },
     /// Fit the paper's calibration curves f and g per photodiode from a recording with a
-    /// reference (ground-truth) channel.
+    /// reference (ground-truth) channel; with `--model` also full mode's physical model.
     Calibrate {
         /// Recording with optical frames and a ground-truth channel.
         recording: PathBuf,
         /// Output calibration TOML.
         #[arg(long)]
         out: PathBuf,
+        /// Also fit full mode's physical model (the `model` table `--mode full` needs) by
+        /// nonlinear least squares, starting from the geometry in the recording's configuration.
+        #[arg(long)]
+        model: bool,
         /// Text recorded as the calibration's provenance (default: the command and the
         /// recording's source).
         #[arg(long)]
@@ -346,6 +350,7 @@ fn main() -> Result<()> {
         Cmd::Calibrate {
             recording,
             out,
+            model,
             provenance,
         } => {
             let rec = record::load(&recording)?;
@@ -370,10 +375,29 @@ fn main() -> Result<()> {
             };
             let prov = provenance
                 .unwrap_or_else(|| format!("inlock-sim calibrate {}", recording.display()));
-            let cal = calibrate::fit_paper(&rec.frames, &rec.reference, &cfg.receiver, &opt, &prov)
-                .with_context(|| format!("{}: calibration", recording.display()))?;
+            let mut cal =
+                calibrate::fit_paper(&rec.frames, &rec.reference, &cfg.receiver, &opt, &prov)
+                    .with_context(|| format!("{}: calibration", recording.display()))?;
+            if model {
+                let frames = rec
+                    .frames
+                    .iter()
+                    .map(|t| &t.frame)
+                    .zip(rec.slot_ends_us.iter().copied());
+                let samples = inlock_sim::compare::model_samples(frames, &rec.reference, 1);
+                let init =
+                    inlock_core::full::ModelParams::from_geometry(&cfg.beacon, &cfg.receiver);
+                let m = inlock_sim::compare::fit_physical_model(&samples, &init, opt.saturation_v)
+                    .with_context(|| format!("{}: physical-model fit", recording.display()))?;
+                cal.model = Some(m);
+            }
             let mut text = String::new();
             text.push_str("# InLock paper-mode calibration (f_j(l) = k0 + k1 l + k2 l^2, g_j(V1) = b0 + b1 V1 + b2 V1^2)\n");
+            if model {
+                text.push_str(
+                    "# and full mode's physical model (MODEL.md eq. 1, nonlinear least squares)\n",
+                );
+            }
             text.push_str(&format!("# fitted by: {prov}\n"));
             text.push_str(&format!("# recording source: {}\n", rec.meta.source));
             text.push_str(&format!(
@@ -393,6 +417,9 @@ fn main() -> Result<()> {
                     r.tan2_max_abs[j],
                     r.samples[j][1]
                 );
+            }
+            if let Some(m) = &cal.model {
+                print_model_residuals(m);
             }
         }
         Cmd::Eval {
@@ -498,6 +525,9 @@ fn main() -> Result<()> {
                     .collect::<String>()
             );
             write_calibration(&out, &header, &cal)?;
+            if let Some(m) = &cal.model {
+                print_model_residuals(m);
+            }
         }
         Cmd::PaperTable {
             scenario,
@@ -771,6 +801,27 @@ fn band_verdict(m: &Metrics) -> String {
 }
 
 /// Writes a calibration TOML after its comment `header` (creating the folder) and says so.
+/// The physical model's residuals, per channel (as the paper curves' are printed).
+fn print_model_residuals(m: &inlock_core::full::ModelCalibration) {
+    for (j, name) in ["A", "B", "C"].iter().enumerate() {
+        let per_led: Vec<String> = (0..m.params.leds_used())
+            .map(|i| {
+                format!(
+                    "LED{} ln V rms {:.2e} (V rms {:.2e} V)",
+                    i + 1,
+                    m.residual_rms_ln[j][i],
+                    m.residual_rms_v[j][i]
+                )
+            })
+            .collect();
+        println!("PD {name} model: {}", per_led.join(", "));
+    }
+    println!(
+        "model noise: {:.2e} relative + {:.2e} V; {} channel samples used, {} rejected",
+        m.noise_rel, m.noise_abs_v, m.samples_used, m.samples_rejected
+    );
+}
+
 fn write_calibration(out: &Path, header: &str, cal: &Calibration) -> Result<()> {
     let body = cal
         .to_toml_string()

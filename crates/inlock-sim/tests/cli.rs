@@ -181,3 +181,71 @@ fn eval_paper_and_full_on_the_same_recording() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("model"), "{err}");
 }
+
+/// Issue 8: full mode's physical model fitted from a *recording* (what a lab does with its own
+/// calibration run and motion capture), its residuals printed, and full mode tracking with it.
+#[test]
+fn calibrate_model_from_a_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
+    let run = |scenario: &str, seed: &str, secs: &str, out: &str| {
+        sim(
+            &[
+                "run",
+                "--scenario",
+                &scen(scenario),
+                "--seed",
+                seed,
+                "--duration",
+                secs,
+                "--out",
+                out,
+            ],
+            d,
+        )
+    };
+    run("calibration.toml", "3", "90", "cal.mcap");
+    let text = sim(
+        &["calibrate", "cal.mcap", "--out", "model.toml", "--model"],
+        d,
+    );
+    assert!(
+        text.contains("PD A model") && text.contains("PD C model"),
+        "{text}"
+    );
+    let fit = std::fs::read_to_string(d.join("model.toml")).expect("written");
+    let cal = inlock_core::calibration::Calibration::from_toml_str(&fit, "model.toml")
+        .expect("loads back");
+    let m = cal.model.expect("model table");
+    // The twin's amplitude noise is 0.3 % plus 1 mV on amplitudes of 0.1–1 V (≈ 0.3–0.5 % in
+    // ln V); a model whose geometry had not converged leaves residuals of several per cent.
+    for j in 0..3 {
+        for i in 0..2 {
+            let r = m.residual_rms_ln[j][i];
+            assert!(r > 0.0 && r < 0.01, "PD {j} LED {i}: ln V rms {r}");
+        }
+    }
+    run("default.toml", "6", "30", "eval.mcap");
+    let json = sim(
+        &[
+            "eval",
+            "eval.mcap",
+            "--mode",
+            "full",
+            "--calibration",
+            "model.toml",
+            "--json",
+        ],
+        d,
+    );
+    let v: serde_json::Value = serde_json::from_str(&json).expect("json");
+    let x = v["x"]["rmse_m"].as_f64().expect("x rmse");
+    let y = v["y"]["rmse_m"].as_f64().expect("y rmse");
+    // Full mode reaches ~1 cm with a model calibrated this way (README); 3 cm is paper mode's
+    // level, so a model that does not fit the beacon fails here.
+    assert!(
+        x.hypot(y) < 0.03,
+        "full mode with the fitted model: {x} m, {y} m"
+    );
+}

@@ -505,3 +505,123 @@ fn duration_ends_a_silent_recording_cleanly() {
     assert_eq!(rec.link_events.len(), 1);
     assert!(String::from_utf8_lossy(&o.stderr).contains("duration reached"));
 }
+
+/// Plays the device for one `inlock set-config`: reads the SetConfig from the master side,
+/// checks its hash, and answers with `reply(config, hash)`. Returns the configuration it got.
+fn answer_set_config(
+    master: &mut TTYPort,
+    reply: impl Fn(&inlock_core::Config, u32) -> DeviceMsg,
+) -> inlock_core::Config {
+    use inlock_wire::{Frame, HOST_MAX_FRAME_LEN, HostMsg};
+    let mut acc = FrameAccumulator::<{ HOST_MAX_FRAME_LEN }>::new();
+    let mut buf = [0u8; 256];
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        assert!(Instant::now() < deadline, "no SetConfig arrived");
+        let n = match std::io::Read::read(master, &mut buf) {
+            Ok(n) => n,
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                std::thread::sleep(Duration::from_millis(5));
+                continue;
+            }
+            Err(e) => panic!("reading the pty: {e}"),
+        };
+        let mut rest = &buf[..n];
+        while !rest.is_empty() {
+            let (used, chunk) = acc.feed(rest);
+            rest = &rest[used..];
+            let Some(Chunk::Frame(raw)) = chunk else {
+                continue;
+            };
+            let Ok(Frame {
+                msg: HostMsg::SetConfig(m),
+                ..
+            }) = decode::<HostMsg>(raw)
+            else {
+                continue;
+            };
+            assert_eq!(m.config_hash, inlock_wire::config_hash(&m.bytes));
+            let cfg: inlock_core::Config = postcard::from_bytes(&m.bytes).unwrap();
+            let mut out = vec![0u8; inlock_wire::DEVICE_MAX_FRAME_LEN];
+            let msg = reply(&cfg, m.config_hash);
+            let f = inlock_wire::encode(&Frame { seq: 7, msg }, &mut out).unwrap();
+            write_all(master, f);
+            return cfg;
+        }
+    }
+}
+
+fn set_config_child(port: &Path, mode: &str) -> Child {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/config/paper.toml");
+    Command::new(env!("CARGO_BIN_EXE_inlock"))
+        .args(["set-config", "--timeout", "20", "--mode", mode, "--port"])
+        .arg(port)
+        .arg("--config")
+        .arg(config)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start inlock set-config")
+}
+
+#[test]
+fn set_config_reports_the_devices_answer() {
+    use inlock_core::Mode;
+    use inlock_wire::{Hello, Log, LogLevel};
+    let _guard = serial_guard();
+    let (mut master, _slave, port) = pair();
+
+    // Full mode asked of a paper-only device: its refusal is printed and the exit status is 1.
+    let child = set_config_child(&port, "full");
+    let cfg = answer_set_config(&mut master, |_, _| {
+        DeviceMsg::Log(Log {
+            t_us: 5,
+            level: LogLevel::Warn,
+            text: "SetConfig rejected: mode full is not linked in this firmware \
+                   (cargo xtask flash --mode full)"
+                .try_into()
+                .unwrap(),
+        })
+    });
+    assert_eq!(cfg.mode, Mode::Full);
+    assert_eq!(
+        cfg.full.led_time_offset_s,
+        inlock_host::setconfig::firmware_led_time_offsets(),
+        "the firmware's slot schedule is filled in"
+    );
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("refused the configuration: SetConfig rejected: mode full is not linked"),
+        "{err}"
+    );
+
+    // Paper mode: the device's Hello with the new hash is the acceptance.
+    let child = set_config_child(&port, "paper");
+    let cfg = answer_set_config(&mut master, |_, hash| {
+        DeviceMsg::Hello(Hello {
+            protocol_version: inlock_wire::PROTOCOL_VERSION,
+            firmware_version: [0, 1, 0],
+            config_hash: hash,
+            led_count: 2,
+            optical_scheme: 0,
+        })
+    });
+    assert_eq!(
+        cfg,
+        inlock_core::Config::paper_default(),
+        "paper.toml as sent"
+    );
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("accepted: the device now runs paper mode"),
+        "{text}"
+    );
+}

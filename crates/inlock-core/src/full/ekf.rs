@@ -108,13 +108,62 @@ impl Ekf {
     /// the common log gain `c` (it enters every log amplitude with unit weight) and `h_off` for
     /// the offset state `i_off` of the channel's photodiode, variance `r`, gated at `nu² / S > gate`.
     ///
+    /// Cost on the soft-float MCU, where it dominates a frame: the covariance arithmetic is done
+    /// in block floating point ([`FixedP`]: `P_ij = q_ij · 2^(f_i + f_j)` with one power of two
+    /// per state and 32-bit integer `q`), where a product is one `smull` instead of a
+    /// soft-float call. The state, `S` and the gain stay in f32. Integer arithmetic only, so the
+    /// host and the MCU agree bit for bit; the result differs from the plain f32 update by
+    /// rounding only (the fixed-point entries carry at least 28 bits relative to
+    /// `sqrt(P_ii P_jj)`, more than f32's 24). Rows of `P hᵀ` that are exactly zero (the offset
+    /// states before they are learnt) change neither the state nor `P`. A covariance the
+    /// block form cannot hold (a diagonal entry not positive and normal, an off-diagonal entry
+    /// above `4 sqrt(P_ii P_jj)`, a non-finite Jacobian) takes [`Ekf::update_ln_f32`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_ln(
+        &mut self,
+        nu: f32,
+        h: &[f32; 4],
+        i_off: usize,
+        h_off: f32,
+        r: f32,
+        gate: f32,
+    ) -> Update {
+        // One update: the block form loaded, updated and stored in place (no block moved).
+        let mut fp = FixedP {
+            q: [[0; N]; N],
+            f: [0; N],
+        };
+        if fp.load(&self.P) {
+            let mut touched = [false; N];
+            let u = fixed_update(
+                &mut self.x,
+                &mut fp,
+                &mut touched,
+                nu,
+                h,
+                i_off,
+                h_off,
+                r,
+                gate,
+            );
+            if let Some(u) = u {
+                fp.store(&touched, &mut self.P);
+                return u;
+            }
+        }
+        self.update_ln_f32(nu, h, i_off, h_off, r, gate)
+    }
+
+    /// [`Ekf::update_ln`] in plain f32 arithmetic (the fallback of the block floating-point
+    /// form, and its reference in the tests).
+    ///
     /// Cost on the soft-float MCU, where it dominates a frame: `P hᵀ` from the six non-zeros of
     /// the row (five with `h_off = 0`, which also leaves untouched the rows of `P hᵀ` that are
     /// exactly zero: the offset states before they are learnt), one division, and the upper
     /// triangle of the symmetric rank-1 downdate, mirrored. Products by [`fmul`] (the IEEE
     /// product inlined) and sums by [`fadd`] / [`fsub`], tests by integer compares on the bit
     /// patterns: the same bits as the plain expressions, for a fraction of their cost.
-    pub fn update_ln(
+    pub fn update_ln_f32(
         &mut self,
         nu: f32,
         h: &[f32; 4],
@@ -201,5 +250,653 @@ impl Ekf {
     pub fn finite(&self) -> bool {
         self.x.iter().all(|v| v.is_finite())
             && self.P.iter().all(|r| r.iter().all(|v| v.is_finite()))
+    }
+}
+
+/// `n · 2^e` as f32 for `n` with bit 31 set (`n` in `[2^31, 2^32)`), rounded to nearest even,
+/// signed by `sign` (bit 31); zero below the normal range, infinite above it.
+#[inline(always)]
+fn pack(sign: u32, n: u32, e: i32) -> f32 {
+    // Biased exponent less one: the implicit bit of the rounded significand adds it back.
+    let eb = e + 157;
+    let t = n >> 8;
+    let t = t + (((n & 0xff) + (t & 1) + 0x7f) >> 8);
+    if eb < 0 {
+        return f32::from_bits(sign);
+    }
+    if eb > 253 {
+        return f32::from_bits(sign | 0x7f80_0000);
+    }
+    f32::from_bits(sign | (((eb as u32) << 23) + t))
+}
+
+/// `q · 2^e` as f32 (rounded to nearest even).
+#[inline(always)]
+fn i32_scaled(q: i32, e: i32) -> f32 {
+    if q == 0 {
+        return 0.0;
+    }
+    let m = q.unsigned_abs();
+    let lz = m.leading_zeros();
+    pack((q as u32) & 0x8000_0000, m << lz, e - lz as i32)
+}
+
+/// `a · 2^e` as f32 (rounded to nearest even: the bits below the top 32 are a sticky bit).
+#[inline(always)]
+fn i64_scaled(a: i64, e: i32) -> f32 {
+    if a == 0 {
+        return 0.0;
+    }
+    let m = a.unsigned_abs();
+    let lz = m.leading_zeros();
+    let n = m << lz;
+    let top = (n >> 32) as u32 | u32::from(n as u32 != 0);
+    pack(((a >> 32) as u32) & 0x8000_0000, top, e - lz as i32 + 32)
+}
+
+/// `v · 2^(156 - f)` rounded to an integer for the f32 bit pattern `b` of `v` (zero and
+/// subnormal: 0), or `None` when it is infinite or NaN or does not fit below `2^31`.
+#[inline(always)]
+fn to_fixed(b: u32, f: i32) -> Option<i32> {
+    let e = ((b >> 23) & 0xff) as i32;
+    if e == 0 {
+        return Some(0);
+    }
+    if e == 0xff {
+        return None;
+    }
+    let m = ((b & 0x7f_ffff) | 0x80_0000) as i32;
+    let sh = e + 6 - f;
+    let v = if sh >= 0 {
+        if sh > 7 {
+            return None;
+        }
+        m << sh
+    } else if sh < -24 {
+        0
+    } else {
+        let s = -sh;
+        (m + (1 << (s - 1))) >> s
+    };
+    Some(if b >> 31 != 0 { -v } else { v })
+}
+
+/// The covariance in block floating point: `P_ij = q[i][j] · 2^(f[i] + f[j] - 156)` with
+/// `f[i] = (e_i + 1) / 2` for the biased exponent `e_i` of `P_ii` when loaded, so `q[i][i]` is
+/// in `[2^28, 2^30)` and, `P` being positive semi-definite, `|q[i][j]| < 2^30`. Updates only
+/// shrink the diagonal; a row whose `q[i][i]` falls below `2^26` is scaled back up by a power
+/// of two (exact shifts).
+#[derive(Debug, Clone, Copy)]
+struct FixedP {
+    q: [[i32; N]; N],
+    f: [i32; N],
+}
+
+impl FixedP {
+    /// The block form of `P` (upper triangle read, mirrored) written into `self`, or `false`
+    /// when a diagonal entry is not positive, normal and finite or an entry does not fit (in
+    /// place: the 324-byte block is never moved).
+    #[inline(always)]
+    fn load(&mut self, p: &[[f32; N]; N]) -> bool {
+        for i in 0..N {
+            let b = p[i][i].to_bits();
+            // Positive normal finite: biased exponent 1..=254, sign clear.
+            if b.wrapping_sub(0x0080_0000) >= 0x7f00_0000 {
+                return false;
+            }
+            self.f[i] = ((b >> 23) as i32 + 1) >> 1;
+        }
+        for i in 0..N {
+            let fi = self.f[i];
+            for j in i..N {
+                let Some(v) = to_fixed(p[i][j].to_bits(), fi + self.f[j]) else {
+                    return false;
+                };
+                self.q[i][j] = v;
+                self.q[j][i] = v;
+            }
+        }
+        true
+    }
+
+    /// Writes the entries between `touched` rows into `p` (f32, rounded to nearest even), the
+    /// variances at least `1e-12`.
+    fn store(&self, touched: &[bool; N], p: &mut [[f32; N]; N]) {
+        use crate::quat::gt;
+        for i in 0..N {
+            if !touched[i] {
+                continue;
+            }
+            let d = i32_scaled(self.q[i][i], 2 * self.f[i] - 156);
+            // Round-off must never make a variance non-positive.
+            p[i][i] = if gt(d, 1e-12) { d } else { 1e-12 };
+            for j in (i + 1)..N {
+                if touched[j] {
+                    let v = i32_scaled(self.q[i][j], self.f[i] + self.f[j] - 156);
+                    p[i][j] = v;
+                    p[j][i] = v;
+                }
+            }
+        }
+    }
+
+    /// Scales row and column `i` up by `2^k` (`f[i]` down by `k`) so that `q[i][i]` is back in
+    /// `[2^28, 2^30)`; `false` (nothing changed) if an entry would not fit.
+    fn renormalise(&mut self, i: usize) -> bool {
+        let d = self.q[i][i];
+        let k = (d.leading_zeros() as i32 - 2) / 2;
+        if k <= 0 {
+            return true;
+        }
+        for j in 0..N {
+            if j != i && self.q[i][j].unsigned_abs() >> (30 - k) != 0 {
+                return false;
+            }
+        }
+        for j in 0..N {
+            if j != i {
+                let v = self.q[i][j] << k;
+                self.q[i][j] = v;
+                self.q[j][i] = v;
+            }
+        }
+        self.q[i][i] = d << (2 * k);
+        self.f[i] -= k;
+        true
+    }
+}
+
+/// A sequence of scalar updates ([`Block::update_ln`]) with the covariance held in block
+/// floating point from the first to the last: loaded from `P` when the block is opened
+/// ([`Ekf::block`]) and written back (the rows the updates changed) when it is dropped, so a
+/// frame's updates convert `P` once instead of once per update. The state stays in f32 and
+/// is current after every update ([`Block::x`]); [`Block::covariance`] gives the current `P`.
+#[derive(Debug)]
+pub struct Block<'a> {
+    ekf: &'a mut Ekf,
+    fp: FixedP,
+    /// The block form holds the covariance (otherwise the f32 updates run on `ekf.P`).
+    fixed: bool,
+    /// Rows the updates changed since the block form was loaded.
+    touched: [bool; N],
+}
+
+impl Ekf {
+    /// Opens a block of updates (see [`Block`]).
+    pub fn block(&mut self) -> Block<'_> {
+        let mut b = Block {
+            ekf: self,
+            fp: FixedP {
+                q: [[0; N]; N],
+                f: [0; N],
+            },
+            fixed: false,
+            touched: [false; N],
+        };
+        b.fixed = b.fp.load(&b.ekf.P);
+        b
+    }
+}
+
+impl Block<'_> {
+    /// The current state.
+    pub fn x(&self) -> &[f32; N] {
+        &self.ekf.x
+    }
+
+    /// The current covariance (f32, as it will be written back).
+    pub fn covariance(&self) -> [[f32; N]; N] {
+        let mut p = self.ekf.P;
+        if self.fixed {
+            self.fp.store(&self.touched, &mut p);
+        }
+        p
+    }
+
+    fn flush(&mut self) {
+        if self.fixed {
+            self.fp.store(&self.touched, &mut self.ekf.P);
+        }
+        self.touched = [false; N];
+    }
+
+    /// [`Ekf::update_ln`] within the block.
+    pub fn update_ln(
+        &mut self,
+        nu: f32,
+        h: &[f32; 4],
+        i_off: usize,
+        h_off: f32,
+        r: f32,
+        gate: f32,
+    ) -> Update {
+        if self.fixed {
+            let u = fixed_update(
+                &mut self.ekf.x,
+                &mut self.fp,
+                &mut self.touched,
+                nu,
+                h,
+                i_off,
+                h_off,
+                r,
+                gate,
+            );
+            if let Some(u) = u {
+                return u;
+            }
+            // The block form cannot take this update: f32 for it, then reload.
+            self.flush();
+            let u = self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate);
+            self.fixed = self.fp.load(&self.ekf.P);
+            return u;
+        }
+        self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate)
+    }
+}
+
+impl Drop for Block<'_> {
+    fn drop(&mut self) {
+        self.flush();
+    }
+}
+
+/// One update in block floating point, or `None` (nothing changed) when the block form cannot
+/// take the Jacobian.
+///
+/// With `y = P hᵀ`: `y_i = 2^(f_i - 156) Σ_j q_ij z_j` for `z_j = h_j 2^(f_j)`, the `z_j`
+/// as integers `Y_j` on one power of two `2^(T - 150)`, so `y_i = acc_i 2^(f_i + T - 306)`
+/// for `acc_i = Σ_j q_ij Y_j` (64-bit), shifted by `sa` to `A_i` in `[2^29, 2^30)` for the
+/// largest. `S = hᵀ P h + r` with `hᵀ P h = 2^(2T + sa - 456) Σ_j Y_j A_j`, and the downdate
+/// `q_ij -= A_i A_j c`, `c = 2^(2T + 2 sa - 456) / S`, as `(B_i A_j) >> 30` with
+/// `B_i = A_i c 2^30` (below `2^31`: `A_i² c <= q_ii < 2^30` by Cauchy–Schwarz, and the
+/// largest `A_i` is at least `2^29`; checked).
+#[allow(clippy::too_many_arguments)]
+fn fixed_update(
+    x: &mut [f32; N],
+    fp: &mut FixedP,
+    touched: &mut [bool; N],
+    nu: f32,
+    h: &[f32; 4],
+    i_off: usize,
+    h_off: f32,
+    r: f32,
+    gate: f32,
+) -> Option<Update> {
+    use crate::quat::{gt, gt_finite};
+    if !(IC < i_off && i_off < N) {
+        return None;
+    }
+    // The row's non-zeros: x, y, z, yaw, the common gain (1) and the channel's offset.
+    let idx = [IX, IY, IZ, IPSI, IC, i_off];
+    let hb = [
+        h[0].to_bits(),
+        h[1].to_bits(),
+        h[2].to_bits(),
+        h[3].to_bits(),
+        1.0f32.to_bits(),
+        h_off.to_bits(),
+    ];
+    // t_k = e(h_k) + f of its state; T the largest of the non-zero ones.
+    let mut t = [0i32; 6];
+    let mut tmax = i32::MIN;
+    for k in 0..6 {
+        let e = ((hb[k] >> 23) & 0xff) as i32;
+        if e == 0xff {
+            return None;
+        }
+        // Zero and subnormal entries count as zero.
+        if e != 0 {
+            t[k] = e + fp.f[idx[k]];
+            tmax = tmax.max(t[k]);
+        }
+    }
+    let mut y = [0i32; 6];
+    if tmax != i32::MIN {
+        for k in 0..6 {
+            let e = (hb[k] >> 23) & 0xff;
+            if e == 0 {
+                continue;
+            }
+            let m = ((hb[k] & 0x7f_ffff) | 0x80_0000) as i32;
+            let s = tmax - t[k];
+            let v = if s == 0 {
+                m
+            } else if s > 24 {
+                0
+            } else {
+                (m + (1 << (s - 1))) >> s
+            };
+            y[k] = if hb[k] >> 31 != 0 { -v } else { v };
+        }
+    } else {
+        tmax = 0;
+    }
+    let q = &fp.q;
+    // acc_i = Σ_k q[i][idx_k] Y_k: |q| < 2^31, |Y| < 2^24, six terms.
+    let mut acc = [0i64; N];
+    let mut amax = 0u64;
+    for (a, row) in acc.iter_mut().zip(q.iter()) {
+        let mut s = 0i64;
+        for k in 0..6 {
+            s += i64::from(row[idx[k]]) * i64::from(y[k]);
+        }
+        *a = s;
+        amax |= s.unsigned_abs();
+    }
+    // A_i = acc_i 2^-sa, the largest in [2^29, 2^30) (or all zero).
+    let sa = if amax == 0 {
+        0
+    } else {
+        34 - amax.leading_zeros() as i32
+    };
+    let mut a_fix = [0i32; N];
+    for (o, a) in a_fix.iter_mut().zip(acc.iter()) {
+        *o = if sa <= 0 {
+            (*a << -sa) as i32
+        } else {
+            ((*a + (1i64 << (sa - 1))) >> sa) as i32
+        };
+    }
+    let mut shs = 0i64;
+    for k in 0..6 {
+        shs += i64::from(y[k]) * i64::from(a_fix[idx[k]]);
+    }
+    let s = fadd(i64_scaled(shs, 2 * tmax + sa - 456), r);
+    if !gt_finite(s, 0.0) {
+        return Some(Update::Degenerate);
+    }
+    let inv_s = 1.0 / s;
+    if gt(fmul(fmul(nu, nu), inv_s), gate) {
+        return Some(Update::Gated);
+    }
+    // B_i = A_i · inv_s · 2^(2T + 2 sa - 426), from the significand of inv_s.
+    let cb = inv_s.to_bits();
+    let ec = ((cb >> 23) & 0xff) as i32;
+    if ec == 0 || ec == 0xff {
+        return None;
+    }
+    let mc = i64::from((cb & 0x7f_ffff) | 0x80_0000);
+    let sb = 576 - ec - 2 * tmax - 2 * sa;
+    if !(1..63).contains(&sb) {
+        return None;
+    }
+    let mut b_fix = [0i32; N];
+    for (o, a) in b_fix.iter_mut().zip(a_fix.iter()) {
+        let v = (i64::from(*a) * mc + (1i64 << (sb - 1))) >> sb;
+        if v.unsigned_abs() >= 1 << 31 {
+            return None;
+        }
+        *o = v as i32;
+    }
+    // Nothing can fail from here on.
+    let a = fmul(nu, inv_s);
+    let f = fp.f;
+    let ab = a.to_bits();
+    let ea = ((ab >> 23) & 0xff) as i32;
+    if ea != 0 && ea != 0xff {
+        // x_i += y_i a with one rounding: A_i times the significand of a, exactly, in 64 bits.
+        let ma = i64::from((ab & 0x7f_ffff) | 0x80_0000);
+        let ma = if ab >> 31 != 0 { -ma } else { ma };
+        for i in 0..N {
+            if a_fix[i] != 0 {
+                let dx = i64_scaled(i64::from(a_fix[i]) * ma, f[i] + tmax - 456 + sa + ea);
+                x[i] = fadd(x[i], dx);
+            }
+        }
+    } else {
+        for i in 0..N {
+            if a_fix[i] != 0 {
+                let y_i = i32_scaled(a_fix[i], f[i] + tmax - 306 + sa);
+                x[i] = fadd(x[i], fmul(y_i, a));
+            }
+        }
+    }
+    let q = &mut fp.q;
+    for i in 0..N {
+        if a_fix[i] == 0 {
+            continue;
+        }
+        touched[i] = true;
+        let bi = i64::from(b_fix[i]);
+        let d = q[i][i].wrapping_sub(((bi * i64::from(a_fix[i]) + (1 << 29)) >> 30) as i32);
+        // Round-off must never make a variance non-positive.
+        q[i][i] = d.max(1);
+        for j in (i + 1)..N {
+            if a_fix[j] != 0 {
+                let c = ((bi * i64::from(a_fix[j]) + (1 << 29)) >> 30) as i32;
+                let v = q[i][j].wrapping_sub(c);
+                q[i][j] = v;
+                q[j][i] = v;
+            }
+        }
+    }
+    for i in 0..N {
+        if a_fix[i] != 0 && fp.q[i][i] < 1 << 26 && !fp.renormalise(i) {
+            // Only a covariance far from positive definite gets here: the row keeps its scale
+            // (fewer bits; the bounds above are checked on every update).
+            return Some(Update::Used);
+        }
+    }
+    Some(Update::Used)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random numbers in [-1, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f32 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            ((self.0 >> 40) as f32 / (1u64 << 23) as f32) - 1.0
+        }
+    }
+
+    /// A covariance like the filter's: `L Lᵀ` with state scales from centimetres (position)
+    /// to millivolts (offsets) and strong correlations; the offset rows uncoupled when `learnt`
+    /// is false (as before the offsets are learnt).
+    fn covariance(rng: &mut Rng, learnt: bool) -> [[f32; N]; N] {
+        let scale = [0.02f32, 0.03, 0.05, 0.02, 0.01, 0.1, 2e-3, 3e-3, 1e-3];
+        let mut l = [[0.0f64; N]; N];
+        for i in 0..N {
+            for j in 0..=i {
+                let coupled = learnt || (i < IO) == (j < IO);
+                if coupled {
+                    l[i][j] = f64::from(rng.next()) * f64::from(scale[i]);
+                }
+            }
+            l[i][i] = l[i][i].abs() + 0.05 * f64::from(scale[i]);
+        }
+        let mut p = [[0.0f32; N]; N];
+        for i in 0..N {
+            for j in 0..N {
+                let s: f64 = (0..N).map(|k| l[i][k] * l[j][k]).sum();
+                p[i][j] = s as f32;
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn block_floating_point_update_matches_f32() {
+        let mut rng = Rng(0x1234_5678_9abc_def1);
+        let mut worst = 0.0f64;
+        for case in 0..4000 {
+            let learnt = case % 4 != 0;
+            let p = covariance(&mut rng, learnt);
+            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let h = [
+                rng.next() * 3.0,
+                rng.next() * 3.0,
+                rng.next() * 5.0,
+                rng.next() * 0.3,
+            ];
+            let h_off = if learnt {
+                1.0 / (0.05 + rng.next().abs())
+            } else {
+                0.0
+            };
+            let nu = rng.next() * 0.05;
+            let i_off = IO + case % 3;
+            let mut a = Ekf { x, P: p };
+            let mut b = a;
+            let ua = a.update_ln(nu, &h, i_off, h_off, 1e-4, 1e9);
+            let ub = b.update_ln_f32(nu, &h, i_off, h_off, 1e-4, 1e9);
+            assert_eq!(ua, ub);
+            for i in 0..N {
+                // State: the gain times the innovation, to f32 rounding of P hᵀ (relative
+                // 2^-24 per term, a few terms) relative to the step's size.
+                let step = (f64::from(b.x[i]) - f64::from(x[i])).abs();
+                let dx = (f64::from(a.x[i]) - f64::from(b.x[i])).abs();
+                assert!(
+                    dx <= 1e-5 * step + 1e-6 * f64::from(x[i].abs()) + 1e-12,
+                    "x[{i}] {dx:e}"
+                );
+                for j in 0..N {
+                    // Covariance: relative to sqrt(P_ii P_jj) of the prior, the error of f32
+                    // sums of a few terms (~1e-7) in either form.
+                    let norm = (f64::from(p[i][i]) * f64::from(p[j][j])).sqrt();
+                    let e = (f64::from(a.P[i][j]) - f64::from(b.P[i][j])).abs() / norm;
+                    worst = worst.max(e);
+                    assert!(
+                        e < 2e-6,
+                        "P[{i}][{j}] {} vs {} ({e:e})",
+                        a.P[i][j],
+                        b.P[i][j]
+                    );
+                    assert_eq!(a.P[i][j].to_bits(), a.P[j][i].to_bits());
+                }
+            }
+            if !learnt {
+                // Uncoupled offset rows are left exactly as they were.
+                for i in IO..N {
+                    assert_eq!(a.x[i].to_bits(), x[i].to_bits());
+                    for j in 0..N {
+                        assert_eq!(a.P[i][j].to_bits(), p[i][j].to_bits());
+                    }
+                }
+            }
+        }
+        assert!(worst > 0.0);
+    }
+
+    #[test]
+    fn a_block_of_updates_matches_sequential_f32_updates() {
+        let mut rng = Rng(0x005e_ed0f_b10c);
+        for case in 0..500 {
+            let p = covariance(&mut rng, case % 5 != 0);
+            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let mut a = Ekf { x, P: p };
+            let mut b = a;
+            let mut blk = a.block();
+            let mut steps = [0.0f32; N];
+            for k in 0..6 {
+                let before = b.x;
+                let h = [
+                    rng.next() * 3.0,
+                    rng.next() * 3.0,
+                    rng.next() * 5.0,
+                    rng.next() * 0.3,
+                ];
+                let h_off = if case % 5 != 0 { 2.0 + rng.next() } else { 0.0 };
+                let nu = rng.next() * 0.05;
+                let ua = blk.update_ln(nu, &h, IO + k % 3, h_off, 1e-4, 1e9);
+                let ub = b.update_ln_f32(nu, &h, IO + k % 3, h_off, 1e-4, 1e9);
+                assert_eq!(ua, ub);
+                assert_eq!(blk.x(), &blk.ekf.x);
+                // The state is current within the block: the f32 path's state to the rounding
+                // of the gains, which the earlier updates' covariance round-off (~1e-6
+                // relative) also moves: 1e-4 of the steps so far (a wrong power of two in the
+                // block form would be off by 50 % or more).
+                for i in 0..N {
+                    steps[i] += (b.x[i] - before[i]).abs();
+                    let d = (blk.x()[i] - b.x[i]).abs();
+                    assert!(
+                        d <= 1e-4 * steps[i] + 1e-7,
+                        "{case} x{i}: {d:e} of {:e}",
+                        steps[i]
+                    );
+                }
+            }
+            let mid = blk.covariance();
+            drop(blk);
+            assert_eq!(mid, a.P);
+            for i in 0..N {
+                for j in 0..N {
+                    let norm = (f64::from(p[i][i]) * f64::from(p[j][j])).sqrt();
+                    let e = (f64::from(a.P[i][j]) - f64::from(b.P[i][j])).abs() / norm;
+                    // Six updates: six times the tolerance of one.
+                    assert!(e < 1.2e-5, "{case} P[{i}][{j}] {e:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn block_floating_point_gates_and_falls_back() {
+        let mut rng = Rng(0x0bad_cafe_f00d_d00d);
+        let p = covariance(&mut rng, true);
+        let h = [1.0, -2.0, 3.0, 0.1];
+        // Gated: nothing changes.
+        let mut a = Ekf { x: [0.0; N], P: p };
+        assert_eq!(a.update_ln(10.0, &h, IO, 2.0, 1e-4, 9.0), Update::Gated);
+        assert_eq!(a.P, p);
+        // A zero variance has no block form: the f32 update runs, bit for bit.
+        let mut p0 = p;
+        for k in 0..N {
+            p0[IO][k] = 0.0;
+            p0[k][IO] = 0.0;
+        }
+        let mut a = Ekf { x: [0.5; N], P: p0 };
+        let mut b = a;
+        assert_eq!(
+            a.update_ln(0.01, &h, IO + 1, 2.0, 1e-4, 9.0),
+            b.update_ln_f32(0.01, &h, IO + 1, 2.0, 1e-4, 9.0)
+        );
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn scaled_conversions_are_exact_where_representable() {
+        for q in [
+            1i32,
+            -1,
+            3,
+            1 << 28,
+            -(1 << 29) - 12345,
+            i32::MAX,
+            i32::MIN + 1,
+            0x00ff_ffff,
+        ] {
+            for e in [-156i32, -40, 0, 20] {
+                let want = f64::from(q) * 2f64.powi(e);
+                let got = i32_scaled(q, e);
+                // Below the normal range the result is flushed to zero.
+                let want = if want.abs() < f64::from(f32::MIN_POSITIVE) {
+                    0.0
+                } else {
+                    want
+                };
+                assert_eq!(got, want as f32, "{q} 2^{e}");
+            }
+        }
+        for a in [1i64, -7, 1 << 40, -(1 << 53) - 1, i64::MAX / 3] {
+            let want = (a as f64) * 2f64.powi(-100);
+            // f64 holds 53 bits: the f32 rounding of the exact value, where f64 is exact.
+            if a.unsigned_abs() < 1 << 53 {
+                assert_eq!(i64_scaled(a, -100), want as f32, "{a}");
+            }
+        }
+        // to_fixed and back on a diagonal entry is exact (its 24 bits fit).
+        for v in [1e-12f32, 3.7e-5, 0.25, 1.0, 12345.678] {
+            let f = ((v.to_bits() >> 23) as i32 + 1) >> 1;
+            let q = to_fixed(v.to_bits(), 2 * f).unwrap();
+            assert!((1 << 28..1 << 30).contains(&q));
+            assert_eq!(i32_scaled(q, 2 * f - 156), v);
+        }
     }
 }

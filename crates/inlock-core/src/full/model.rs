@@ -140,6 +140,32 @@ fn dot32(a: [f32; 3], b: [f32; 3]) -> f32 {
     fadd(fadd(fmul(a[0], b[0]), fmul(a[1], b[1])), fmul(a[2], b[2]))
 }
 
+/// `a + b` by [`fadd`] where `b` comes from [`lin2f`] on geometry constants: skipped when `b`
+/// is ±0 (the same bits as `crate::quat::add_nz`, without its soft-float call).
+#[inline(always)]
+pub fn add_nzf(a: f32, b: f32) -> f32 {
+    use crate::quat::{bits, opaque};
+    if bits(b) << 1 == 0 {
+        a
+    } else {
+        fadd(a, opaque(b))
+    }
+}
+
+/// `a x + b y` by [`fmul`] / [`fadd`] where `x`, `y` are constants of the geometry: a product
+/// whose constant is ±0 is skipped (the same bits as `crate::quat::lin2`).
+#[inline(always)]
+pub fn lin2f(a: f32, x: f32, b: f32, y: f32) -> f32 {
+    use crate::quat::{bits, opaque};
+    let (zx, zy) = (bits(x) << 1 == 0, bits(y) << 1 == 0);
+    match (zx, zy) {
+        (true, true) => 0.0,
+        (true, false) => fmul(b, opaque(y)),
+        (false, true) => fmul(a, opaque(x)),
+        (false, false) => fadd(fmul(a, opaque(x)), fmul(b, y)),
+    }
+}
+
 /// Rotation matrix (body → world) of a unit quaternion `[w, x, y, z]`, row-major.
 pub fn rotation<T: Real>(q: [T; 4]) -> [[T; 3]; 3] {
     let [w, x, y, z] = q;
@@ -318,6 +344,12 @@ pub fn fmul(a: f32, b: f32) -> f32 {
             return f32::from_bits(((x ^ y) & 0x8000_0000) | ((eb << 23) + m));
         }
     }
+    // A zero times a finite number is the zero of the product's sign (exact; the geometry
+    // has many exact zeros: a level tilt, PD A at the origin).
+    let (zx, zy) = (x << 1 == 0, y << 1 == 0);
+    if (zx && (y << 1) < 0xff00_0000) || (zy && (x << 1) < 0xff00_0000) {
+        return f32::from_bits((x ^ y) & 0x8000_0000);
+    }
     a * crate::quat::opaque(b)
 }
 
@@ -365,6 +397,17 @@ pub fn fadd(a: f32, b: f32) -> f32 {
         let eb = e.wrapping_sub(1);
         if eb <= 253 {
             return f32::from_bits((hi & 0x8000_0000) | ((eb << 23) + m));
+        }
+    }
+    // A zero operand and a finite one: the other operand (exact), or for two zeros +0 unless
+    // both are -0 (round to nearest).
+    let (fx, fy) = ((x << 1) < 0xff00_0000, (y << 1) < 0xff00_0000);
+    if fx && fy {
+        if y << 1 == 0 {
+            return f32::from_bits(if x << 1 == 0 { x & y } else { x });
+        }
+        if x << 1 == 0 {
+            return f32::from_bits(y);
         }
     }
     a + crate::quat::opaque(b)
@@ -501,15 +544,15 @@ pub fn ln_amplitude_jac(
     normal: [f32; 3],
     lever: [f32; 3],
 ) -> Option<ChannelJac> {
-    use crate::quat::{add_nz, bits, finite, gt_finite, lin2, opaque};
+    use crate::quat::{bits, finite, gt_finite, opaque};
     // LED positions and axes have exact zeros (LED1 on the x axis pointing at nadir, LED3 on
     // the y axis), PD A's lever is zero: skipped products and sums save ~10 soft-float calls
     // per channel (`add_nz` / `lin2` keep the branch with an opaque operand).
     let lp = led.position_m;
     let d = [
-        add_nz(pd[0], -lp[0]),
-        add_nz(pd[1], -lp[1]),
-        add_nz(pd[2], -lp[2]),
+        add_nzf(pd[0], -lp[0]),
+        add_nzf(pd[1], -lp[1]),
+        add_nzf(pd[2], -lp[2]),
     ];
     let d2 = dot32(d, d);
     let md = -dot32(normal, d);
@@ -523,7 +566,7 @@ pub fn ln_amplitude_jac(
     let inv_dd = fmul(inv, md);
     let inv_d2 = fmul(inv_dd, inv_dd);
     let ax = led.axis;
-    let ad = add_nz(fmul(ax[2], d[2]), lin2(d[0], ax[0], d[1], ax[1]));
+    let ad = add_nzf(fmul(ax[2], d[2]), lin2f(d[0], ax[0], d[1], ax[1]));
     let u = fmul(ad, inv_dd).clamp(-1.0, 1.0);
     let (th2, dth2_dw) = theta2(u);
     let expo = fsub(fadd(led.ln_gamma, ln_gain_pd), fmul(led.k, th2));
@@ -542,9 +585,9 @@ pub fn ln_amplitude_jac(
         };
     }
     // yaw: pd moves by ez × lever, the normal turns by ez × normal.
-    let d_yaw = add_nz(
+    let d_yaw = add_nzf(
         fmul(fsub(fmul(d[0], normal[1]), fmul(d[1], normal[0])), inv_md),
-        lin2(g[1], lever[0], -g[0], lever[1]),
+        lin2f(g[1], lever[0], -g[0], lever[1]),
     );
     if !(finite(expo)
         && gt_finite(inv_geo, 0.0)
@@ -652,7 +695,13 @@ mod approx_tests {
             (f32::INFINITY, 0.5),
             (f32::NAN, 1.0),
             (1e-40, 1e10),
+            (0.0, 1e-40),
+            (-0.0, -0.0),
+            (0.0, f32::INFINITY),
+            (0.0, f32::NAN),
+            (f32::MAX, -0.0),
         ] {
+            check(b, a);
             check(a, b);
             check(-a, b);
         }
@@ -712,7 +761,13 @@ mod approx_tests {
             (f32::INFINITY, -1.0),
             (f32::NAN, 1.0),
             (1e-40, 1e-38),
+            (0.0, 1e-40),
+            (-0.0, -0.0),
+            (0.0, f32::INFINITY),
+            (-0.0, f32::NAN),
+            (f32::MIN_POSITIVE, -0.0),
         ] {
+            check(b, a);
             check(a, b);
             check(-a, b);
         }

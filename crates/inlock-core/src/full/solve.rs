@@ -7,7 +7,9 @@
 //! larger residual. Starts on both sides of the beacon and at four headings let the solver
 //! find the right basin; the smallest residual wins.
 
-use super::model::{ChannelJac, LedPre, ModelParams, ln_amplitude_jac};
+use super::model::{
+    ChannelJac, LedPre, ModelParams, add_nzf, fadd, fmul, fsub, lin2f, ln_amplitude_jac,
+};
 use crate::types::{MAX_LEDS, PD_COUNT};
 
 /// Precomputed model constants of the estimator step.
@@ -56,11 +58,13 @@ pub struct Meas {
 }
 
 /// Body → world rotation `Rz(yaw) R_tilt` from `cos`, `sin` of the yaw and the tilt rotation.
+///
+/// Products and sums by [`fmul`] / [`fadd`] (the IEEE operations inlined: same bits).
 pub fn compose(c: f32, s: f32, t: &[[f32; 3]; 3]) -> [[f32; 3]; 3] {
     let mut r = [[0.0; 3]; 3];
     for k in 0..3 {
-        r[0][k] = c * t[0][k] - s * t[1][k];
-        r[1][k] = s * t[0][k] + c * t[1][k];
+        r[0][k] = fsub(fmul(c, t[0][k]), fmul(s, t[1][k]));
+        r[1][k] = fadd(fmul(s, t[0][k]), fmul(c, t[1][k]));
         r[2][k] = t[2][k];
     }
     r
@@ -86,16 +90,29 @@ pub fn eval_all(
         let r = &r[i];
         let normal = [r[0][2], r[1][2], r[2][2]];
         for j in 0..PD_COUNT {
+            // The PD positions are constants with exact zeros (A at the origin, all in the
+            // body's x-y plane): their products are skipped, the others by the inlined IEEE
+            // operations (the same bits as the plain expressions up to the sign of a zero).
             let b = pre.pd_body_m[j];
             let lever = [
-                r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
-                r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
-                r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
+                add_nzf(
+                    lin2f(r[0][0], b[0], r[0][1], b[1]),
+                    lin2f(r[0][2], b[2], 0.0, 0.0),
+                ),
+                add_nzf(
+                    lin2f(r[1][0], b[0], r[1][1], b[1]),
+                    lin2f(r[1][2], b[2], 0.0, 0.0),
+                ),
+                add_nzf(
+                    lin2f(r[2][0], b[0], r[2][1], b[1]),
+                    lin2f(r[2][2], b[2], 0.0, 0.0),
+                ),
             ];
+            let sh = shift[i];
             let pd = [
-                pos[0] + lever[0] + shift[i][0],
-                pos[1] + lever[1] + shift[i][1],
-                pos[2] + lever[2] + shift[i][2],
+                add_nzf(add_nzf(pos[0], lever[0]), sh[0]),
+                add_nzf(add_nzf(pos[1], lever[1]), sh[1]),
+                add_nzf(add_nzf(pos[2], lever[2]), sh[2]),
             ];
             out[j][i] = ln_amplitude_jac(&pre.leds[i], pre.ln_pd_gain[j], pd, normal, lever);
         }

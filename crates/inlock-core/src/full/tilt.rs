@@ -18,10 +18,17 @@
 //! part). Removing the bias only afterwards, from the mean of `u`, is not enough: the biased
 //! filter lags in every turn by `r·kp/(kp + iω)` (20 mrad at 2 rad/s).
 
+use super::model::{fadd, fmul, fsub};
+use crate::quat::{finite, gt};
+
 /// Gravity, m/s².
 pub const G_M_S2: f32 = 9.806_65;
 
 /// Tilt filter state.
+///
+/// Products and sums are written with [`fmul`] / [`fadd`] / [`fsub`] (the IEEE operations by
+/// inlined integer code, the same bits as `*` / `+` / `-` at about half the cost of the
+/// soft-float calls on the Cortex-M4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TiltFilter {
     up_body: [f32; 3],
@@ -43,19 +50,38 @@ impl Default for TiltFilter {
 
 fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
+        fsub(fmul(a[1], b[2]), fmul(a[2], b[1])),
+        fsub(fmul(a[2], b[0]), fmul(a[0], b[2])),
+        fsub(fmul(a[0], b[1]), fmul(a[1], b[0])),
     ]
 }
 
+/// `v.clamp(-lim, lim)` for `lim > 0` by integer compares on the bit patterns (a soft-float
+/// compare is a call): the same result for every `v`, NaN included.
+#[inline(always)]
+fn clamp_sym(v: f32, lim: f32) -> f32 {
+    let (b, l) = (v.to_bits(), lim.to_bits());
+    let m = b & 0x7fff_ffff;
+    if m > l && m <= 0x7f80_0000 {
+        f32::from_bits((b & 0x8000_0000) | l)
+    } else {
+        v
+    }
+}
+
+/// `(a0 b0 + a1 b1) + a2 b2` by the inlined IEEE operations (the same bits).
+#[inline(always)]
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    fadd(fadd(fmul(a[0], b[0]), fmul(a[1], b[1])), fmul(a[2], b[2]))
+}
+
 fn normalise(v: [f32; 3]) -> Option<[f32; 3]> {
-    let n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    if !(n2 > 1e-12) || !n2.is_finite() {
+    let n2 = dot3(v, v);
+    if !(gt(n2, 1e-12) && finite(n2)) {
         return None;
     }
     let inv = 1.0 / libm::sqrtf(n2);
-    Some([v[0] * inv, v[1] * inv, v[2] * inv])
+    Some([fmul(v[0], inv), fmul(v[1], inv), fmul(v[2], inv)])
 }
 
 impl TiltFilter {
@@ -92,16 +118,16 @@ impl TiltFilter {
     ) -> f32 {
         let ab = self.accel_bias_m_s2;
         let f = [
-            accel[0] - kin_accel[0] - ab[0],
-            accel[1] - kin_accel[1] - ab[1],
-            accel[2] - kin_accel[2],
+            fsub(fsub(accel[0], kin_accel[0]), ab[0]),
+            fsub(fsub(accel[1], kin_accel[1]), ab[1]),
+            fsub(accel[2], kin_accel[2]),
         ];
         let (kp, ki, accel_gate_m_s2) = (gains.kp, gains.ki, gains.accel_gate_m_s2);
         // Gate on |f|² (no square root for rejected samples).
-        let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
+        let f2 = dot3(f, f);
         let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
         let hi = G_M_S2 + accel_gate_m_s2;
-        let measured_up = if f2 > lo * lo && f2 < hi * hi {
+        let measured_up = if gt(f2, fmul(lo, lo)) && gt(fmul(hi, hi), f2) {
             normalise(f)
         } else {
             None
@@ -114,36 +140,36 @@ impl TiltFilter {
             return 0.0;
         }
         let mut w = [
-            gyro[0] - self.bias_rad_s[0],
-            gyro[1] - self.bias_rad_s[1],
-            gyro[2] - self.bias_rad_s[2],
+            fsub(gyro[0], self.bias_rad_s[0]),
+            fsub(gyro[1], self.bias_rad_s[1]),
+            fsub(gyro[2], self.bias_rad_s[2]),
         ];
-        let yaw_rate = self.up_body[0] * w[0] + self.up_body[1] * w[1] + self.up_body[2] * w[2];
+        let yaw_rate = dot3(self.up_body, w);
         if let Some(m) = measured_up {
             // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
             let e = cross(m, self.up_body);
             for a in 0..3 {
-                w[a] += kp * e[a];
-                self.bias_rad_s[a] -= ki * e[a] * dt;
-                self.bias_rad_s[a] = self.bias_rad_s[a].clamp(-0.2, 0.2);
+                w[a] = fadd(w[a], fmul(kp, e[a]));
+                self.bias_rad_s[a] = fsub(self.bias_rad_s[a], fmul(fmul(ki, e[a]), dt));
+                self.bias_rad_s[a] = clamp_sym(self.bias_rad_s[a], 0.2);
             }
         }
         let du = cross(self.up_body, w);
         let u = [
-            self.up_body[0] + du[0] * dt,
-            self.up_body[1] + du[1] * dt,
-            self.up_body[2] + du[2] * dt,
+            fadd(self.up_body[0], fmul(du[0], dt)),
+            fadd(self.up_body[1], fmul(du[1], dt)),
+            fadd(self.up_body[2], fmul(du[2], dt)),
         ];
         // |u| stays within ~1e-4 of one per step, so one Newton step renormalises it.
-        let k = 1.5 - 0.5 * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
-        let u = [u[0] * k, u[1] * k, u[2] * k];
-        if u.iter().all(|v| v.is_finite()) && u[2] > -2.0 {
+        let k = fsub(1.5, fmul(0.5, dot3(u, u)));
+        let u = [fmul(u[0], k), fmul(u[1], k), fmul(u[2], k)];
+        if finite(u[0]) && finite(u[1]) && finite(u[2]) && gt(u[2], -2.0) {
             self.up_body = u;
             // A persistent body-frame tilt is accelerometer bias (m/s² per unit of tilt: g).
-            let kb = gains.accel_bias_gain_per_s * G_M_S2 * dt;
+            let kb = fmul(fmul(gains.accel_bias_gain_per_s, G_M_S2), dt);
             for a in 0..2 {
-                let b = self.accel_bias_m_s2[a] + kb * u[a];
-                self.accel_bias_m_s2[a] = b.clamp(-2.0, 2.0);
+                let b = fadd(self.accel_bias_m_s2[a], fmul(kb, u[a]));
+                self.accel_bias_m_s2[a] = clamp_sym(b, 2.0);
             }
         }
         yaw_rate
@@ -175,4 +201,41 @@ pub fn tilt_quaternion(u: [f32; 3]) -> [f32; 4] {
     let w = libm::sqrtf(0.5 * (1.0 + uz));
     let k = 1.0 / libm::sqrtf(2.0 * (1.0 + uz));
     [w, u[1] * k, -u[0] * k, 0.0]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::clamp_sym;
+
+    #[test]
+    fn clamp_sym_is_clamp() {
+        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let specials = [
+            0.0f32,
+            -0.0,
+            0.2,
+            -0.2,
+            2.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        for k in 0..1_000_000 {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            let v = if k < specials.len() {
+                specials[k]
+            } else {
+                f32::from_bits(st as u32)
+            };
+            for lim in [0.2f32, 2.0] {
+                let (got, want) = (clamp_sym(v, lim), v.clamp(-lim, lim));
+                assert!(
+                    got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                    "{v:e} {lim}: {got:e} vs {want:e}"
+                );
+            }
+        }
+    }
 }

@@ -5,7 +5,7 @@
 
 use super::config::{FullConfig, ModelCalibration};
 use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
-use super::model::rotation;
+use super::model::{fadd, fmul, fsub, rotation};
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::{TiltFilter, TiltGains, tilt_quaternion};
 use crate::types::{
@@ -483,6 +483,9 @@ impl FullEstimator {
         // The offsets are learnt only once the track has settled (half a second): fitted to the
         // initialisation's transient they would lock in wrong (they hardly change afterwards).
         let learn_offsets = self.tracked_s >= self.cfg.offset_learn_after_s;
+        // The frame's updates in one block: the covariance converted to block floating point
+        // once, not once per channel (written back when `blk` is dropped).
+        let mut blk = self.ekf.block();
         for j in 0..PD_COUNT {
             for i in 0..self.pre.n_leds {
                 let var = m.var[j][i];
@@ -500,12 +503,12 @@ impl FullEstimator {
                     continue;
                 };
                 let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
-                let x = &self.ekf.x;
+                let x = blk.x();
                 let dx = [
-                    x[IX] - x0[IX],
-                    x[IY] - x0[IY],
-                    x[IZ] - x0[IZ],
-                    wrap(x[IPSI] - x0[IPSI]),
+                    fsub(x[IX], x0[IX]),
+                    fsub(x[IY], x0[IY]),
+                    fsub(x[IZ], x0[IZ]),
+                    wrap(fsub(x[IPSI], x0[IPSI])),
                 ];
                 // The common log gain enters with unit weight: its current value, not a change.
                 // ln(v - o) moves by -(o - o0) / V when the offset estimate moves from o0, with V
@@ -514,24 +517,30 @@ impl FullEstimator {
                 // three offsets together by millivolts over a minute (2 cm of height at 3 m).
                 let r0 = cj.residual(m.v[j][i]);
                 let h_off = if learn_offsets {
-                    (1.0 + r0 - x0[IC]) / m.v[j][i]
+                    fsub(fadd(1.0, r0), x0[IC]) / m.v[j][i]
                 } else {
                     0.0
                 };
-                let nu = r0
-                    - x[IC]
-                    - (h[0] * dx[0] + h[1] * dx[1] + h[2] * dx[2] + h[3] * dx[3])
-                    - h_off * (x[IO + j] - x0[IO + j]);
+                // The plain expression's operations in its order, by the inlined IEEE ones.
+                let hdx = fadd(
+                    fadd(
+                        fadd(fmul(h[0], dx[0]), fmul(h[1], dx[1])),
+                        fmul(h[2], dx[2]),
+                    ),
+                    fmul(h[3], dx[3]),
+                );
+                let nu = fsub(
+                    fsub(fsub(r0, x[IC]), hdx),
+                    fmul(h_off, fsub(x[IO + j], x0[IO + j])),
+                );
                 // Only for the report (host side): the prior's and the sequential S.
                 let sv = p0.as_ref().map(|p0| {
                     (
                         innovation_var(p0, &h, IO + j, h_off, var),
-                        innovation_var(&self.ekf.P, &h, IO + j, h_off, var),
+                        innovation_var(&blk.covariance(), &h, IO + j, h_off, var),
                     )
                 });
-                let outcome = self
-                    .ekf
-                    .update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
+                let outcome = blk.update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
                 let status = match outcome {
                     Update::Used => {
                         used += 1;
@@ -557,6 +566,7 @@ impl FullEstimator {
                 }
             }
         }
+        drop(blk);
         let dpsi = wrap(self.ekf.x[IPSI] - x0[IPSI]);
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
@@ -779,19 +789,28 @@ fn push_row(
 
 /// `(cos, sin)` of `psi + d` from `(cos, sin)` of `psi`: a short series for small `d` (the
 /// per-frame heading changes), `sincosf` otherwise, then one Newton step back to unit norm.
+///
+/// Products and sums by the inlined IEEE operations (the same bits as the plain expressions).
 fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
-    let (sd, cd) = if d.abs() < 0.1 {
-        let d2 = d * d;
+    // |d| < 0.1 by an integer compare (NaN is not below).
+    let (sd, cd) = if d.to_bits() & 0x7fff_ffff < 0.1f32.to_bits() {
+        let d2 = fmul(d, d);
         // Error below d⁷/5040 and d⁶/720: < 2e-9 for |d| < 0.1.
         (
-            d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0))),
-            1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0)),
+            fmul(
+                d,
+                fsub(
+                    1.0,
+                    fmul(fmul(d2, 1.0 / 6.0), fsub(1.0, fmul(d2, 1.0 / 20.0))),
+                ),
+            ),
+            fsub(1.0, fmul(fmul(d2, 0.5), fsub(1.0, fmul(d2, 1.0 / 12.0)))),
         )
     } else {
         libm::sincosf(d)
     };
-    let c = cs[0] * cd - cs[1] * sd;
-    let s = cs[1] * cd + cs[0] * sd;
-    let k = 1.5 - 0.5 * (c * c + s * s);
-    [c * k, s * k]
+    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
+    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
+    let k = fsub(1.5, fmul(0.5, fadd(fmul(c, c), fmul(s, s))));
+    [fmul(c, k), fmul(s, k)]
 }

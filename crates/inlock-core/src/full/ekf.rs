@@ -81,6 +81,40 @@ impl Ekf {
     /// exactly symmetric and costs about half of the dense product. Products by [`fmul`] (the
     /// IEEE product, inlined: cheaper than the soft-float call on the MCU).
     pub fn propagate(&mut self, g: &[GEntry], q: &[f32; N]) {
+        // The filter's transition (rows x, y, z, c from columns yaw, v, c) has k >= i in every
+        // entry and no entry writing the row / column k another entry reads: then both passes
+        // run in place on P and the first only over the upper triangle (all that the result
+        // and the second pass read), with the same operations in the same order on every
+        // entry used (the same bits as the dense form, checked in the tests).
+        let in_place = g
+            .iter()
+            .all(|e| e.k >= e.i && g.iter().all(|o| core::ptr::eq(o, e) || o.i != e.k));
+        if !in_place {
+            return self.propagate_dense(g, q);
+        }
+        let P = &mut self.P;
+        for e in g {
+            let (i, k) = (e.i as usize, e.k as usize);
+            for c in i..N {
+                P[i][c] = fadd(P[i][c], fmul(e.g, P[k][c]));
+            }
+        }
+        for e in g {
+            let (i, k) = (e.i as usize, e.k as usize);
+            for r in 0..=i {
+                P[r][i] = fadd(P[r][i], fmul(e.g, P[r][k]));
+            }
+        }
+        for r in 0..N {
+            P[r][r] = fadd(P[r][r], q[r]);
+            for c in (r + 1)..N {
+                P[c][r] = P[r][c];
+            }
+        }
+    }
+
+    /// [`Ekf::propagate`] for any sparse `G` (two copies of P).
+    fn propagate_dense(&mut self, g: &[GEntry], q: &[f32; N]) {
         let mut A = self.P;
         for e in g {
             let (i, k) = (e.i as usize, e.k as usize);
@@ -831,6 +865,42 @@ mod tests {
                     let e = (f64::from(a.P[i][j]) - f64::from(b.P[i][j])).abs() / norm;
                     // Six updates: six times the tolerance of one.
                     assert!(e < 1.2e-5, "{case} P[{i}][{j}] {e:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn in_place_propagation_is_the_dense_one_bit_for_bit() {
+        let mut rng = Rng(0x0123_4567_89ab_cdef);
+        let ge = |i: usize, k: usize, g: f32| GEntry {
+            i: i as u8,
+            k: k as u8,
+            g,
+        };
+        for case in 0..500 {
+            let p = covariance(&mut rng, case % 2 == 0);
+            let q: [f32; N] = core::array::from_fn(|_| 1e-6 * rng.next().abs());
+            // The estimator's transition, and one that needs the dense form (row IPSI is
+            // written and read).
+            let filter = [
+                ge(IX, IPSI, rng.next() * 0.02),
+                ge(IX, IV, rng.next() * 0.03),
+                ge(IY, IPSI, rng.next() * 0.02),
+                ge(IY, IV, rng.next() * 0.03),
+                ge(IZ, IV, rng.next() * 0.01),
+                ge(IC, IC, -0.001),
+            ];
+            let other = [ge(IX, IPSI, 0.01), ge(IPSI, IV, 0.02), ge(IV, IX, 0.5)];
+            for g in [&filter[..], &other[..]] {
+                let mut a = Ekf { x: [0.0; N], P: p };
+                let mut b = a;
+                a.propagate(g, &q);
+                b.propagate_dense(g, &q);
+                for i in 0..N {
+                    for j in 0..N {
+                        assert_eq!(a.P[i][j].to_bits(), b.P[i][j].to_bits(), "{case} {i} {j}");
+                    }
                 }
             }
         }

@@ -171,10 +171,11 @@ impl FullEstimator {
     /// One IMU sample: tilt filter step and yaw-rate integration.
     pub fn push_imu(&mut self, s: &ImuSample) -> Health {
         let mut h = Health::default();
-        let ok = s.gyro_rad_s.iter().all(|v| v.is_finite() && v.abs() < 40.0)
-            && s.accel_m_s2
-                .iter()
-                .all(|v| v.is_finite() && v.abs() < 160.0);
+        // Finite and |v| below the limit, by integer compares on the bit patterns (a NaN's or
+        // an infinity's are above every finite limit's).
+        let below = |v: &f32, lim: f32| v.to_bits() & 0x7fff_ffff < lim.to_bits();
+        let ok = s.gyro_rad_s.iter().all(|v| below(v, 40.0))
+            && s.accel_m_s2.iter().all(|v| below(v, 160.0));
         if !ok {
             h.insert(Health::IMU_REJECTED);
             return h;
@@ -205,7 +206,7 @@ impl FullEstimator {
         } else {
             [0.0, 0.0]
         };
-        let kin = [self.fwd_accel_m_s2 - wz * vy, wz * vx, 0.0];
+        let kin = [fsub(self.fwd_accel_m_s2, fmul(wz, vy)), fmul(wz, vx), 0.0];
         // The biases are learnt only while the robot's own acceleration is known (the track has
         // settled): before, a start from rest reads as an accelerometer bias of ~0.5 m/s² and a
         // gyroscope bias of ~4 mrad/s.
@@ -220,15 +221,15 @@ impl FullEstimator {
         let rate = self
             .tilt
             .update(s.gyro_rad_s, s.accel_m_s2, kin, dt, &gains);
-        self.yaw_accum_rad += rate * dt;
-        self.imu_dt_accum_s += dt;
+        self.yaw_accum_rad = fadd(self.yaw_accum_rad, fmul(rate, dt));
+        self.imu_dt_accum_s = fadd(self.imu_dt_accum_s, dt);
         h
     }
 
     /// Velocity of PD A in the robot frame (forward, left) at yaw rate `rate`, m/s.
     fn body_velocity(&self, rate: f32) -> [f32; 2] {
         let o = self.cfg.mount_offset_m;
-        [self.ekf.x[IV] - rate * o[1], rate * o[0]]
+        [fsub(self.ekf.x[IV], fmul(rate, o[1])), fmul(rate, o[0])]
     }
 
     /// The tilt filter's attitude (its accelerometer bias already removed), as used by the
@@ -287,15 +288,15 @@ impl FullEstimator {
                     self.stats.channels_saturated += 1;
                     continue;
                 }
-                let vc = v - self.pre.offset_v[j][i] - self.ekf.x[IO + j];
+                let vc = fsub(fsub(v, self.pre.offset_v[j][i]), self.ekf.x[IO + j]);
                 if !(vc > self.cfg.min_amplitude_v) {
                     health.insert(Health::REJECT_NON_POSITIVE);
                     self.stats.channels_dark += 1;
                     continue;
                 }
-                let var = rel2 + abs2 / (vc * vc) + floor2;
+                let var = fadd(fadd(rel2, abs2 / fmul(vc, vc)), floor2);
                 m.v[j][i] = vc;
-                m.var[j][i] = scale * scale * var;
+                m.var[j][i] = fmul(fmul(scale, scale), var);
             }
         }
         m
@@ -363,14 +364,17 @@ impl FullEstimator {
     fn predict(&mut self, dt: f32) {
         let x = &mut self.ekf.x;
         let dpsi = if self.imu_dt_accum_s > 0.0 {
-            self.yaw_accum_rad - self.yaw_bias_rad_s * self.imu_dt_accum_s
+            fsub(
+                self.yaw_accum_rad,
+                fmul(self.yaw_bias_rad_s, self.imu_dt_accum_s),
+            )
         } else {
             0.0
         };
-        let psi_mid = x[IPSI] + 0.5 * dpsi;
+        let psi_mid = fadd(x[IPSI], fmul(0.5, dpsi));
         // The frame's only sine: at the midpoint, then a small rotation to the end.
         let (s, c) = libm::sincosf(psi_mid);
-        self.cs = rotate_cs([c, s], 0.5 * dpsi);
+        self.cs = rotate_cs([c, s], fmul(0.5, dpsi));
         let t = self.frame_tilt_r;
         let rate = if self.imu_dt_accum_s > 0.0 {
             dpsi / self.imu_dt_accum_s
@@ -379,44 +383,44 @@ impl FullEstimator {
         };
         self.frame_rate_rad_s = rate;
         let o = self.cfg.mount_offset_m;
-        let (vx, vy) = (x[IV] - rate * o[1], rate * o[0]);
+        let (vx, vy) = (fsub(x[IV], fmul(rate, o[1])), fmul(rate, o[0]));
         let w = [
-            t[0][0] * vx + t[0][1] * vy,
-            t[1][0] * vx + t[1][1] * vy,
-            t[2][0] * vx + t[2][1] * vy,
+            fadd(fmul(t[0][0], vx), fmul(t[0][1], vy)),
+            fadd(fmul(t[1][0], vx), fmul(t[1][1], vy)),
+            fadd(fmul(t[2][0], vx), fmul(t[2][1], vy)),
         ];
-        x[IX] += dt * (c * w[0] - s * w[1]);
-        x[IY] += dt * (s * w[0] + c * w[1]);
-        x[IZ] += dt * w[2];
-        x[IPSI] = wrap(x[IPSI] + dpsi);
+        x[IX] = fadd(x[IX], fmul(dt, fsub(fmul(c, w[0]), fmul(s, w[1]))));
+        x[IY] = fadd(x[IY], fmul(dt, fadd(fmul(s, w[0]), fmul(c, w[1]))));
+        x[IZ] = fadd(x[IZ], fmul(dt, w[2]));
+        x[IPSI] = wrap(fadd(x[IPSI], dpsi));
         let tau = self.cfg.gain_drift_tau_s.max(0.1);
         let decay = dt / tau;
-        x[IC] -= decay * x[IC];
+        x[IC] = fsub(x[IC], fmul(decay, x[IC]));
         let g = [
             GEntry {
                 i: IX as u8,
                 k: IPSI as u8,
-                g: dt * (-s * w[0] - c * w[1]),
+                g: fmul(dt, fsub(fmul(-s, w[0]), fmul(c, w[1]))),
             },
             GEntry {
                 i: IX as u8,
                 k: IV as u8,
-                g: dt * (c * t[0][0] - s * t[1][0]),
+                g: fmul(dt, fsub(fmul(c, t[0][0]), fmul(s, t[1][0]))),
             },
             GEntry {
                 i: IY as u8,
                 k: IPSI as u8,
-                g: dt * (c * w[0] - s * w[1]),
+                g: fmul(dt, fsub(fmul(c, w[0]), fmul(s, w[1]))),
             },
             GEntry {
                 i: IY as u8,
                 k: IV as u8,
-                g: dt * (s * t[0][0] + c * t[1][0]),
+                g: fmul(dt, fadd(fmul(s, t[0][0]), fmul(c, t[1][0]))),
             },
             GEntry {
                 i: IZ as u8,
                 k: IV as u8,
-                g: dt * t[2][0],
+                g: fmul(dt, t[2][0]),
             },
             GEntry {
                 i: IC as u8,
@@ -461,9 +465,9 @@ impl FullEstimator {
         // World velocity for the per-LED measurement-time offsets.
         let vb = self.body_velocity(self.last_gyro_z);
         let vw = [
-            r[0][0] * vb[0] + r[0][1] * vb[1],
-            r[1][0] * vb[0] + r[1][1] * vb[1],
-            r[2][0] * vb[0] + r[2][1] * vb[1],
+            fadd(fmul(r[0][0], vb[0]), fmul(r[0][1], vb[1])),
+            fadd(fmul(r[1][0], vb[0]), fmul(r[1][1], vb[1])),
+            fadd(fmul(r[2][0], vb[0]), fmul(r[2][1], vb[1])),
         ];
         // Each LED at its own measurement time: moved by the world velocity and turned by the
         // yaw rate over its offset (at 2 rad/s a 15 ms slot is 0.03 rad, 6 mm at PD C).
@@ -472,8 +476,8 @@ impl FullEstimator {
         for i in 0..self.pre.n_leds {
             let dt = self.cfg.led_time_offset_s[i];
             if dt != 0.0 {
-                shift[i] = [vw[0] * dt, vw[1] * dt, vw[2] * dt];
-                let [ci, si] = rotate_cs(self.cs, self.frame_rate_rad_s * dt);
+                shift[i] = [fmul(vw[0], dt), fmul(vw[1], dt), fmul(vw[2], dt)];
+                let [ci, si] = rotate_cs(self.cs, fmul(self.frame_rate_rad_s, dt));
                 rot[i] = compose(ci, si, &tilt);
             }
         }

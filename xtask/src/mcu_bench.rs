@@ -4,7 +4,7 @@
 //! Teensy firmware; one binary per mode: `inlock-qemu-bench` paper, `inlock-qemu-bench-full`
 //! full); the host side is `tools/inlock-mcu-bench`.
 
-use crate::flash::{Image, build_release};
+use crate::flash::{Image, build_release, firmware_target_dir};
 use crate::test::Step;
 use crate::util::{cargo, firmware_cargo, root, run as sh};
 use anyhow::{Context, Result};
@@ -46,8 +46,8 @@ fn harness_elf(mode: &str) -> PathBuf {
     } else {
         "inlock-qemu-bench"
     };
-    root()
-        .join("firmware/target/thumbv7em-none-eabi/release")
+    firmware_target_dir()
+        .join("thumbv7em-none-eabi/release")
         .join(name)
 }
 
@@ -65,7 +65,15 @@ fn full_calibration() -> PathBuf {
 fn bench(source: &[String], mode: &str, json: bool, extra: &[String]) -> Result<()> {
     // Separate invocations: cortex-m-rt's features must not be unified between the two bins.
     let elf = build_release()?;
-    sh(firmware_cargo().args(["build", "--release", "-p", "inlock-qemu-bench"]))?;
+    sh(firmware_cargo()
+        .args([
+            "build",
+            "--release",
+            "-p",
+            "inlock-qemu-bench",
+            "--target-dir",
+        ])
+        .arg(firmware_target_dir()))?;
     let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
     let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
     let mut cmd = cargo();

@@ -132,12 +132,7 @@ fn steps() -> Vec<Step> {
                     if !ctx.quick {
                         // Tests named `*_from_the_environment` are diagnostics on a file the user
                         // names (e.g. INLOCK_STACK_ELF), not checks: they stay out of the run.
-                        cmd.args([
-                            "--",
-                            "--include-ignored",
-                            "--skip",
-                            "_from_the_environment",
-                        ]);
+                        cmd.args(["--", "--include-ignored", "--skip", "_from_the_environment"]);
                     }
                 }
                 // Without the tools the #[ignore]d tests cannot run: fail rather than skip them.

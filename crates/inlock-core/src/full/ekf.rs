@@ -152,7 +152,6 @@ impl Ekf {
     /// states before they are learnt) change neither the state nor `P`. A covariance the
     /// block form cannot hold (a diagonal entry not positive and normal, an off-diagonal entry
     /// above `4 sqrt(P_ii P_jj)`, a non-finite Jacobian) takes [`Ekf::update_ln_f32`].
-    #[allow(clippy::too_many_arguments)]
     pub fn update_ln(
         &mut self,
         nu: f32,
@@ -162,30 +161,8 @@ impl Ekf {
         r: f32,
         gate: f32,
     ) -> Update {
-        // One update: the block form loaded, updated and stored in place (no block moved).
-        let mut fp = FixedP {
-            q: [[0; N]; N],
-            f: [0; N],
-        };
-        if fp.load(&self.P) {
-            let mut touched = [false; N];
-            let u = fixed_update(
-                &mut self.x,
-                &mut fp,
-                &mut touched,
-                nu,
-                h,
-                i_off,
-                h_off,
-                r,
-                gate,
-            );
-            if let Some(u) = u {
-                fp.store(&touched, &mut self.P);
-                return u;
-            }
-        }
-        self.update_ln_f32(nu, h, i_off, h_off, r, gate)
+        // A block of one update: loaded, updated and written back when the block is dropped.
+        self.block().update_ln(nu, h, i_off, h_off, r, gate)
     }
 
     /// [`Ekf::update_ln`] in plain f32 arithmetic (the fallback of the block floating-point

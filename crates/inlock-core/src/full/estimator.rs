@@ -63,7 +63,7 @@ pub struct FullEstimator {
     /// The last update's prior (for [`FullEstimator::last_update`]).
     prior: Prior,
     /// Time the accelerometer-bias estimate has run, s.
-    up_bias_s: f32,
+    accel_bias_learnt_s: f32,
     /// Bias-corrected yaw rate over the last prediction interval, rad/s.
     frame_rate_rad_s: f32,
     /// Tilt of the current frame (quaternion and rotation), computed once per frame.
@@ -121,7 +121,7 @@ impl FullEstimator {
                 },
                 valid: false,
             },
-            up_bias_s: 0.0,
+            accel_bias_learnt_s: 0.0,
             frame_tilt_q: [1.0, 0.0, 0.0, 0.0],
             frame_tilt_r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             last: Estimate {
@@ -213,7 +213,7 @@ impl FullEstimator {
         let learn_bias = self.initialised && self.tracked_s >= self.cfg.offset_learn_after_s;
         let mut gains = self.tilt_gains;
         if learn_bias {
-            self.up_bias_s += dt;
+            self.accel_bias_learnt_s += dt;
         } else {
             gains.accel_bias_gain_per_s = 0.0;
             gains.ki = 0.0;
@@ -244,7 +244,7 @@ impl FullEstimator {
         if !self.tilt.initialised() || !(self.cfg.accel_bias_tau_s > 0.0) {
             return self.tilt.tilt_quaternion();
         }
-        if !(self.up_bias_s >= self.cfg.accel_bias_min_average_s) {
+        if !(self.accel_bias_learnt_s >= self.cfg.accel_bias_min_average_s) {
             return [1.0, 0.0, 0.0, 0.0];
         }
         let (mut cx, mut cy) = (u[0], u[1]);

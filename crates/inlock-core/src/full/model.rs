@@ -136,7 +136,7 @@ fn dot<T: Real>(a: [T; 3], b: [T; 3]) -> T {
 
 /// `a · b` in f32 with the inlined IEEE product [`fmul`] (same bits as [`dot`]).
 #[inline(always)]
-fn dot32(a: [f32; 3], b: [f32; 3]) -> f32 {
+pub fn dot32(a: [f32; 3], b: [f32; 3]) -> f32 {
     fadd(fadd(fmul(a[0], b[0]), fmul(a[1], b[1])), fmul(a[2], b[2]))
 }
 

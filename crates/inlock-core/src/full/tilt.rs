@@ -18,7 +18,7 @@
 //! part). Removing the bias only afterwards, from the mean of `u`, is not enough: the biased
 //! filter lags in every turn by `r·kp/(kp + iω)` (20 mrad at 2 rad/s).
 
-use super::model::{fadd, fmul, fsub};
+use super::model::{dot32, fadd, fmul, fsub};
 use crate::quat::{finite, gt};
 
 /// Gravity, m/s².
@@ -69,14 +69,8 @@ fn clamp_sym(v: f32, lim: f32) -> f32 {
     }
 }
 
-/// `(a0 b0 + a1 b1) + a2 b2` by the inlined IEEE operations (the same bits).
-#[inline(always)]
-fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
-    fadd(fadd(fmul(a[0], b[0]), fmul(a[1], b[1])), fmul(a[2], b[2]))
-}
-
 fn normalise(v: [f32; 3]) -> Option<[f32; 3]> {
-    let n2 = dot3(v, v);
+    let n2 = dot32(v, v);
     if !(gt(n2, 1e-12) && finite(n2)) {
         return None;
     }
@@ -124,7 +118,7 @@ impl TiltFilter {
         ];
         let (kp, ki, accel_gate_m_s2) = (gains.kp, gains.ki, gains.accel_gate_m_s2);
         // Gate on |f|² (no square root for rejected samples).
-        let f2 = dot3(f, f);
+        let f2 = dot32(f, f);
         let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
         let hi = G_M_S2 + accel_gate_m_s2;
         let measured_up = if gt(f2, fmul(lo, lo)) && gt(fmul(hi, hi), f2) {
@@ -144,7 +138,7 @@ impl TiltFilter {
             fsub(gyro[1], self.bias_rad_s[1]),
             fsub(gyro[2], self.bias_rad_s[2]),
         ];
-        let yaw_rate = dot3(self.up_body, w);
+        let yaw_rate = dot32(self.up_body, w);
         if let Some(m) = measured_up {
             // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
             let e = cross(m, self.up_body);
@@ -161,7 +155,7 @@ impl TiltFilter {
             fadd(self.up_body[2], fmul(du[2], dt)),
         ];
         // |u| stays within ~1e-4 of one per step, so one Newton step renormalises it.
-        let k = fsub(1.5, fmul(0.5, dot3(u, u)));
+        let k = fsub(1.5, fmul(0.5, dot32(u, u)));
         let u = [fmul(u[0], k), fmul(u[1], k), fmul(u[2], k)];
         if finite(u[0]) && finite(u[1]) && finite(u[2]) && gt(u[2], -2.0) {
             self.up_body = u;

@@ -6,12 +6,21 @@
 
 use anyhow::Result;
 use inlock_core::config::{Config, Mode};
+use inlock_core::full::ekf::{IC, IO, IZ};
 use inlock_core::{Estimator, Health};
 use inlock_sim::compare::{WARMUP_S, apply_full_overrides, calibrate_both, full_config_for};
 use inlock_sim::math::{wrap, yaw};
 use inlock_sim::run::{interpolate, simulate};
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep::config_for;
+
+/// World up in body coordinates, x and y, for the body → world quaternion `q` (w, x, y, z).
+fn up_xy(q: [f64; 4]) -> [f64; 2] {
+    [
+        2.0 * (q[1] * q[3] - q[0] * q[2]),
+        2.0 * (q[2] * q[3] + q[0] * q[1]),
+    ]
+}
 
 #[derive(Default)]
 struct Acc {
@@ -70,17 +79,13 @@ fn main() -> Result<()> {
                     println!(
                         "t {:5.1}  dz cm {:6.2}  c {:7.4}  offsets mV {:6.3} {:6.3} {:6.3}",
                         e.t_us as f64 * 1e-6,
-                        (f64::from(x[2]) - t.position_m[2]) * 100.0,
-                        x[4],
-                        x[6] * 1e3,
-                        x[7] * 1e3,
-                        x[8] * 1e3
+                        (f64::from(x[IZ]) - t.position_m[2]) * 100.0,
+                        x[IC],
+                        x[IO] * 1e3,
+                        x[IO + 1] * 1e3,
+                        x[IO + 2] * 1e3
                     );
-                    let q = t.q_wxyz;
-                    let ut = [
-                        2.0 * (q[1] * q[3] - q[0] * q[2]),
-                        2.0 * (q[2] * q[3] + q[0] * q[1]),
-                    ];
+                    let ut = up_xy(t.q_wxyz);
                     let u = tf.up_body();
                     println!(
                         "t {:5.1}  u-err mrad {:7.2} {:7.2}  accel bias {:7.3} {:7.3}  gyro bias mrad/s {:6.2} {:6.2}",
@@ -113,14 +118,8 @@ fn main() -> Result<()> {
             let dpsi = wrap(yaw(q) - yaw_true);
             let along = c * dx + s * dy;
             let cross = -s * dx + c * dy;
-            let upx = |q: [f64; 4]| {
-                [
-                    2.0 * (q[1] * q[3] - q[0] * q[2]),
-                    2.0 * (q[2] * q[3] + q[0] * q[1]),
-                ]
-            };
-            let ue = upx(q);
-            let ut = upx(t.q_wxyz);
+            let ue = up_xy(q);
+            let ut = up_xy(t.q_wxyz);
             let r = [along, cross, dz, dpsi, ue[0] - ut[0], ut[0]];
             let b = ((((e.t_us - t0) as f64) * 1e-6 / 10.0) as usize).min(bins.len() - 1);
             bins[b].0 += 1.0;

@@ -348,6 +348,8 @@ pub fn write_checked_hex(path: &Path, mode: FirmwareMode) -> Result<Image> {
         back.segments == merge(&image.segments),
         "hex round trip changed the image"
     );
+    // An image whose stack does not fit is not written: no flashable file is left behind.
+    check_ram(&bytes, &image)?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -362,7 +364,6 @@ pub fn write_checked_hex(path: &Path, mode: FirmwareMode) -> Result<Image> {
         FLASH_SIZE / 1024,
         image.ram_bytes
     );
-    check_ram(&bytes, &image)?;
     Ok(image)
 }
 

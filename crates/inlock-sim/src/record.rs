@@ -20,19 +20,9 @@ use crate::scenario::Scenario;
 /// Firmware version the simulated device reports.
 pub const SIM_FIRMWARE_VERSION: [u16; 3] = [0, 1, 0];
 
-/// FNV-1a 32-bit hash (the wire's configuration hash).
-pub fn fnv1a32(bytes: &[u8]) -> u32 {
-    let mut h: u32 = 0x811c_9dc5;
-    for b in bytes {
-        h ^= u32::from(*b);
-        h = h.wrapping_mul(0x0100_0193);
-    }
-    h
-}
-
 /// Hash of a configuration as the device reports it: FNV-1a of its postcard encoding.
 pub fn config_hash(cfg: &Config) -> u32 {
-    postcard::to_allocvec(cfg).map_or(0, |b| fnv1a32(&b))
+    postcard::to_allocvec(cfg).map_or(0, |b| inlock_wire::config_hash(&b))
 }
 
 /// Serial-link timing: frames leave the device at their device time, queue behind each other

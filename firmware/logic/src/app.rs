@@ -664,8 +664,8 @@ mod tests {
 
 /// The main loop with steps longer than a slot (feature `full`'s multi-start acquisition), on a
 /// board that keeps time the way the Teensy does: one clock, the sampler interrupt running during
-/// the estimator's step, its queue holding 4 slots and dropping the oldest (counted), as in
-/// firmware/teensy/src/main.rs.
+/// the estimator's step, its queue holding [`SLOT_QUEUE`] slots (16 in this build) and dropping
+/// the oldest (counted), as in firmware/teensy/src/main.rs.
 #[cfg(all(test, feature = "full"))]
 mod long_steps {
     use super::*;

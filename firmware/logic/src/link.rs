@@ -90,27 +90,14 @@ impl CommandReader {
     }
 }
 
-/// FNV-1a, 32 bit: the configuration hash carried in `Hello` and `SetConfig`.
-pub fn fnv1a32(bytes: &[u8]) -> u32 {
-    let mut h: u32 = 0x811C_9DC5;
-    for &b in bytes {
-        h ^= u32::from(b);
-        h = h.wrapping_mul(0x0100_0193);
-    }
-    h
-}
+/// FNV-1a, 32 bit: the configuration hash carried in `Hello` and `SetConfig` (the wire
+/// crate's, which the host uses too).
+pub use inlock_wire::config_hash as fnv1a32;
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn config_hash_is_the_wire_crates() {
-        // The host computes SetConfig hashes with inlock_wire::config_hash.
-        for bytes in [&b""[..], b"a", b"foobar", &[0xFF; 300]] {
-            assert_eq!(fnv1a32(bytes), inlock_wire::config_hash(bytes));
-        }
-    }
     use inlock_wire::Status;
 
     #[derive(Debug, Default)]

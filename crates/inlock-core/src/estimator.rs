@@ -117,6 +117,14 @@ impl Estimator {
         self.last.as_ref()
     }
 
+    /// Whether [`Estimator::last_update`] can report in full mode (default on; see
+    /// [`FullEstimator::set_update_reports`]). Paper mode always can.
+    pub fn set_update_reports(&mut self, on: bool) {
+        if let Inner::Full(f) = &mut self.inner {
+            f.set_update_reports(on);
+        }
+    }
+
     /// The innovations and NIS of the last optical frame's update, evaluated on demand;
     /// `None` when that frame made no update.
     pub fn last_update(&self) -> Option<UpdateReport> {

@@ -135,7 +135,12 @@ impl CoreFilter {
         #[cfg(not(feature = "full"))]
         let est = inlock_core::paper::PaperEstimator::new(cfg, &cal);
         #[cfg(feature = "full")]
-        let est = inlock_core::Estimator::new(cfg, &cal);
+        let est = {
+            let mut e = inlock_core::Estimator::new(cfg, &cal);
+            // Nothing on the board asks for update reports: no prior copy per frame.
+            e.set_update_reports(false);
+            e
+        };
         CoreFilter { est, cal }
     }
 
@@ -176,6 +181,7 @@ impl Filter for CoreFilter {
         {
             self.est = inlock_core::Estimator::try_new(&cfg, &self.cal)
                 .map_err(|_| ConfigRejected::NoModelCalibration)?;
+            self.est.set_update_reports(false);
         }
         Ok(())
     }

@@ -25,7 +25,10 @@ impl harness::Bench for Full {
         let Some(model) = cal.model.as_ref() else {
             return Err("full mode needs a model calibration (Calibration::model)");
         };
-        Ok(Full(FullEstimator::new(&cfg.full, model)))
+        let mut est = FullEstimator::new(&cfg.full, model);
+        // As on the Teensy: nothing asks for update reports on the MCU.
+        est.set_update_reports(false);
+        Ok(Full(est))
     }
     #[inline(always)]
     fn push_imu(&mut self, s: &ImuSample) -> Health {

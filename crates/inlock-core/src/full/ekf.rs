@@ -259,8 +259,16 @@ impl Ekf {
 
     /// True when the state and covariance are finite.
     pub fn finite(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite())
-            && self.P.iter().all(|r| r.iter().all(|v| v.is_finite()))
+        // The largest magnitude's bits below infinity's: integer operations (`is_finite` is a
+        // soft-float compare per entry on the MCU).
+        let top = self
+            .x
+            .iter()
+            .chain(self.P.iter().flatten())
+            .map(|v| v.to_bits() & 0x7fff_ffff)
+            .max()
+            .unwrap_or(0);
+        top < 0x7f80_0000
     }
 }
 

@@ -5,9 +5,10 @@
 
 use super::config::{FullConfig, ModelCalibration};
 use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
-use super::model::{fadd, fmul, fsub, rotation};
+use super::model::{clamp_sym, dot32, fadd, fmul, fsub, rotation32};
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::{TiltFilter, TiltGains, tilt_quaternion};
+use crate::quat::{finite, ge, gt};
 use crate::types::{
     Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT, RowStatus, UpdateReport,
     UpdateRow, UpdateRowKind,
@@ -34,7 +35,6 @@ pub struct FullStats {
 #[derive(Debug, Clone)]
 pub struct FullEstimator {
     cfg: FullConfig,
-    cal: ModelCalibration,
     pre: Pre,
     tilt: TiltFilter,
     ekf: Ekf,
@@ -70,6 +70,76 @@ pub struct FullEstimator {
     frame_tilt_q: [f32; 4],
     frame_tilt_r: [[f32; 3]; 3],
     stats: FullStats,
+    /// Keep each update's prior for [`FullEstimator::last_update`] (a 430-byte copy per frame).
+    keep_prior: bool,
+    /// Products of configuration constants the step uses (computed once, the same bits).
+    k: StepConsts,
+}
+
+/// Products of configuration constants, computed once (the same bits as in the step).
+#[derive(Debug, Clone, Copy)]
+struct StepConsts {
+    position_q: f32,
+    height_q: f32,
+    yaw_q: f32,
+    gain_drift_q: f32,
+    accel_q: f32,
+    offset_q: f32,
+    gain_drift_tau_s: f32,
+    model_noise2: f32,
+    noise_rel2: f32,
+    noise_abs2: f32,
+    noise_scale2: f32,
+    tilt_shrink2: f32,
+}
+
+impl StepConsts {
+    fn new(c: &FullConfig, cal: &ModelCalibration) -> Self {
+        let scale = c.noise_scale.max(0.1);
+        StepConsts {
+            position_q: c.position_noise_m * c.position_noise_m,
+            height_q: c.height_noise_m * c.height_noise_m,
+            yaw_q: c.yaw_noise_rad * c.yaw_noise_rad,
+            gain_drift_q: 2.0 * c.gain_drift_std * c.gain_drift_std,
+            accel_q: c.accel_noise_m_s2 * c.accel_noise_m_s2,
+            offset_q: c.offset_walk_v * c.offset_walk_v,
+            gain_drift_tau_s: c.gain_drift_tau_s.max(0.1),
+            model_noise2: c.model_noise_ln * c.model_noise_ln,
+            noise_rel2: cal.noise_rel * cal.noise_rel,
+            noise_abs2: cal.noise_abs_v * cal.noise_abs_v,
+            noise_scale2: scale * scale,
+            tilt_shrink2: c.tilt_shrink_rad * c.tilt_shrink_rad,
+        }
+    }
+}
+
+/// `v.max(0.0)` as `libm::fmaxf` computes it (NaN → 0, `-0` stays) by integer compares.
+#[inline(always)]
+fn max0(v: f32) -> f32 {
+    let b = crate::quat::bits(v);
+    if b > 0x8000_0000 || b & 0x7fff_ffff > 0x7f80_0000 {
+        0.0
+    } else {
+        v
+    }
+}
+
+/// `v > 0` (+inf included, NaN not) by an integer compare.
+#[inline(always)]
+fn positive(v: f32) -> bool {
+    crate::quat::bits(v).wrapping_sub(1) < 0x7f80_0000
+}
+
+/// Microseconds to seconds (`d as f32 * 1e-6`; the 32-bit conversion when it fits, which is
+/// exact in both and cheaper on the MCU).
+#[inline(always)]
+fn us_to_s(d: u64) -> f32 {
+    let f = if d >> 32 == 0 {
+        (d as u32) as f32
+    } else {
+        d as f32
+    };
+    fmul(f, 1e-6)
 }
 
 const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-4, 1e-4, 1e-4];
@@ -80,7 +150,6 @@ impl FullEstimator {
     pub fn new(cfg: &FullConfig, cal: &ModelCalibration) -> Self {
         FullEstimator {
             cfg: *cfg,
-            cal: *cal,
             pre: Pre::new(&cal.params),
             tilt: TiltFilter::default(),
             ekf: Ekf::new(X0, DIAG0),
@@ -99,16 +168,16 @@ impl FullEstimator {
             yaw_bias_rad_s: 0.0,
             last_dt_s: 0.0,
             frame_rate_rad_s: 0.0,
-            tilt_gains: TiltGains {
-                kp: cfg.tilt_kp,
-                ki: cfg.tilt_ki,
-                accel_bias_gain_per_s: if cfg.accel_bias_tau_s > 0.0 {
+            tilt_gains: TiltGains::new(
+                cfg.tilt_kp,
+                cfg.tilt_ki,
+                if cfg.accel_bias_tau_s > 0.0 {
                     1.0 / cfg.accel_bias_tau_s
                 } else {
                     0.0
                 },
-                accel_gate_m_s2: cfg.accel_gate_m_s2,
-            },
+                cfg.accel_gate_m_s2,
+            ),
             tracked_s: 0.0,
             prior: Prior {
                 t_us: 0,
@@ -134,6 +203,17 @@ impl FullEstimator {
                 health: Health::COASTING,
             },
             stats: FullStats::default(),
+            keep_prior: true,
+            k: StepConsts::new(cfg, cal),
+        }
+    }
+
+    /// Whether [`FullEstimator::last_update`] can report (default on). The MCU, which never
+    /// asks, turns it off and saves the copy of the prior in every frame.
+    pub fn set_update_reports(&mut self, on: bool) {
+        self.keep_prior = on;
+        if !on {
+            self.prior.valid = false;
         }
     }
 
@@ -187,8 +267,8 @@ impl FullEstimator {
                 return h;
             }
             Some(t0) => {
-                let dt = (s.t_us - t0) as f32 * 1e-6;
-                if dt > 0.1 {
+                let dt = us_to_s(s.t_us - t0);
+                if gt(dt, 0.1) {
                     // A gap: do not integrate across it.
                     h.insert(Health::TIME_GAP);
                     0.0
@@ -210,10 +290,10 @@ impl FullEstimator {
         // The biases are learnt only while the robot's own acceleration is known (the track has
         // settled): before, a start from rest reads as an accelerometer bias of ~0.5 m/s² and a
         // gyroscope bias of ~4 mrad/s.
-        let learn_bias = self.initialised && self.tracked_s >= self.cfg.offset_learn_after_s;
+        let learn_bias = self.initialised && ge(self.tracked_s, self.cfg.offset_learn_after_s);
         let mut gains = self.tilt_gains;
         if learn_bias {
-            self.accel_bias_learnt_s += dt;
+            self.accel_bias_learnt_s = fadd(self.accel_bias_learnt_s, dt);
         } else {
             gains.accel_bias_gain_per_s = 0.0;
             gains.ki = 0.0;
@@ -244,25 +324,24 @@ impl FullEstimator {
         if !self.tilt.initialised() || !(self.cfg.accel_bias_tau_s > 0.0) {
             return self.tilt.tilt_quaternion();
         }
-        if !(self.accel_bias_learnt_s >= self.cfg.accel_bias_min_average_s) {
+        if !ge(self.accel_bias_learnt_s, self.cfg.accel_bias_min_average_s) {
             return [1.0, 0.0, 0.0, 0.0];
         }
         let (mut cx, mut cy) = (u[0], u[1]);
         // Scale t² / (t² + t0²).
-        let t0 = self.cfg.tilt_shrink_rad;
-        let t2 = cx * cx + cy * cy;
-        if t0 > 0.0 {
-            let k = t2 / (t2 + t0 * t0);
-            cx *= k;
-            cy *= k;
+        let t2 = fadd(fmul(cx, cx), fmul(cy, cy));
+        if positive(self.cfg.tilt_shrink_rad) {
+            let k = t2 / fadd(t2, self.k.tilt_shrink2);
+            cx = fmul(cx, k);
+            cy = fmul(cy, k);
         }
         let c = [cx, cy, u[2]];
-        let n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
-        if !(n2 > 0.25) {
+        let n2 = dot32(c, c);
+        if !gt(n2, 0.25) {
             return self.tilt.tilt_quaternion();
         }
         let k = 1.0 / libm::sqrtf(n2);
-        tilt_quaternion([c[0] * k, c[1] * k, c[2] * k])
+        tilt_quaternion([fmul(c[0], k), fmul(c[1], k), fmul(c[2], k)])
     }
 
     fn tilt_rotation(&self) -> [[f32; 3]; 3] {
@@ -272,31 +351,28 @@ impl FullEstimator {
     fn measurements(&mut self, f: &OpticalFrame, health: &mut Health) -> Meas {
         let mut m = Meas::default();
         let n = (f.led_count as usize).min(self.pre.n_leds);
-        let floor2 = self.cfg.model_noise_ln * self.cfg.model_noise_ln;
-        let rel2 = self.cal.noise_rel * self.cal.noise_rel;
-        let abs2 = self.cal.noise_abs_v * self.cal.noise_abs_v;
-        let scale = self.cfg.noise_scale.max(0.1);
+        let (floor2, rel2, abs2) = (self.k.model_noise2, self.k.noise_rel2, self.k.noise_abs2);
         for j in 0..PD_COUNT {
             for i in 0..n {
                 let v = f.amplitude_v[j][i];
-                if !v.is_finite() {
+                if !finite(v) {
                     health.insert(Health::REJECT_NON_FINITE);
                     continue;
                 }
-                if v >= self.cfg.saturation_v {
+                if ge(v, self.cfg.saturation_v) {
                     health.insert(Health::REJECT_SATURATED);
                     self.stats.channels_saturated += 1;
                     continue;
                 }
                 let vc = fsub(fsub(v, self.pre.offset_v[j][i]), self.ekf.x[IO + j]);
-                if !(vc > self.cfg.min_amplitude_v) {
+                if !gt(vc, self.cfg.min_amplitude_v) {
                     health.insert(Health::REJECT_NON_POSITIVE);
                     self.stats.channels_dark += 1;
                     continue;
                 }
                 let var = fadd(fadd(rel2, abs2 / fmul(vc, vc)), floor2);
                 m.v[j][i] = vc;
-                m.var[j][i] = fmul(fmul(scale, scale), var);
+                m.var[j][i] = fmul(self.k.noise_scale2, var);
             }
         }
         m
@@ -363,7 +439,8 @@ impl FullEstimator {
 
     fn predict(&mut self, dt: f32) {
         let x = &mut self.ekf.x;
-        let dpsi = if self.imu_dt_accum_s > 0.0 {
+        let imu_seen = positive(self.imu_dt_accum_s);
+        let dpsi = if imu_seen {
             fsub(
                 self.yaw_accum_rad,
                 fmul(self.yaw_bias_rad_s, self.imu_dt_accum_s),
@@ -376,7 +453,7 @@ impl FullEstimator {
         let (s, c) = libm::sincosf(psi_mid);
         self.cs = rotate_cs([c, s], fmul(0.5, dpsi));
         let t = self.frame_tilt_r;
-        let rate = if self.imu_dt_accum_s > 0.0 {
+        let rate = if imu_seen {
             dpsi / self.imu_dt_accum_s
         } else {
             0.0
@@ -393,8 +470,7 @@ impl FullEstimator {
         x[IY] = fadd(x[IY], fmul(dt, fadd(fmul(s, w[0]), fmul(c, w[1]))));
         x[IZ] = fadd(x[IZ], fmul(dt, w[2]));
         x[IPSI] = wrap(fadd(x[IPSI], dpsi));
-        let tau = self.cfg.gain_drift_tau_s.max(0.1);
-        let decay = dt / tau;
+        let decay = dt / self.k.gain_drift_tau_s;
         x[IC] = fsub(x[IC], fmul(decay, x[IC]));
         let g = [
             GEntry {
@@ -428,22 +504,19 @@ impl FullEstimator {
                 g: -decay,
             },
         ];
-        let c = &self.cfg;
-        let yaw_q = if self.imu_dt_accum_s > 0.0 {
-            c.yaw_noise_rad * c.yaw_noise_rad
-        } else {
-            0.3
-        };
+        let k = &self.k;
+        let yaw_q = if imu_seen { k.yaw_q } else { 0.3 };
+        let (qp, qo) = (fmul(k.position_q, dt), fmul(k.offset_q, dt));
         let q = [
-            c.position_noise_m * c.position_noise_m * dt,
-            c.position_noise_m * c.position_noise_m * dt,
-            c.height_noise_m * c.height_noise_m * dt,
-            yaw_q * dt,
-            2.0 * c.gain_drift_std * c.gain_drift_std * decay,
-            c.accel_noise_m_s2 * c.accel_noise_m_s2 * dt,
-            c.offset_walk_v * c.offset_walk_v * dt,
-            c.offset_walk_v * c.offset_walk_v * dt,
-            c.offset_walk_v * c.offset_walk_v * dt,
+            qp,
+            qp,
+            fmul(k.height_q, dt),
+            fmul(yaw_q, dt),
+            fmul(k.gain_drift_q, decay),
+            fmul(k.accel_q, dt),
+            qo,
+            qo,
+            qo,
         ];
         self.ekf.propagate(&g, &q);
         self.yaw_accum_rad = 0.0;
@@ -475,7 +548,7 @@ impl FullEstimator {
         let mut rot = [r; MAX_LEDS];
         for i in 0..self.pre.n_leds {
             let dt = self.cfg.led_time_offset_s[i];
-            if dt != 0.0 {
+            if crate::quat::bits(dt) << 1 != 0 {
                 shift[i] = [fmul(vw[0], dt), fmul(vw[1], dt), fmul(vw[2], dt)];
                 let [ci, si] = rotate_cs(self.cs, fmul(self.frame_rate_rad_s, dt));
                 rot[i] = compose(ci, si, &tilt);
@@ -486,7 +559,7 @@ impl FullEstimator {
         let (mut used, mut gated) = (0u32, 0u32);
         // The offsets are learnt only once the track has settled (half a second): fitted to the
         // initialisation's transient they would lock in wrong (they hardly change afterwards).
-        let learn_offsets = self.tracked_s >= self.cfg.offset_learn_after_s;
+        let learn_offsets = ge(self.tracked_s, self.cfg.offset_learn_after_s);
         // The frame's updates in one block: the covariance converted to block floating point
         // once, not once per channel (written back when `blk` is dropped).
         let mut blk = self.ekf.block();
@@ -494,7 +567,7 @@ impl FullEstimator {
             for i in 0..self.pre.n_leds {
                 let var = m.var[j][i];
                 let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
-                if var <= 0.0 {
+                if !positive(var) {
                     if let Some(r) = report.as_deref_mut() {
                         push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Unused);
                     }
@@ -571,16 +644,23 @@ impl FullEstimator {
             }
         }
         drop(blk);
-        let dpsi = wrap(self.ekf.x[IPSI] - x0[IPSI]);
+        let dpsi = wrap(fsub(self.ekf.x[IPSI], x0[IPSI]));
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
         // the frame's duration, scaled by the loop gain).
-        if self.last_dt_s > 0.0 && used > 0 {
-            let b = self.yaw_bias_rad_s - self.cfg.yaw_bias_gain_per_s * dpsi;
-            self.yaw_bias_rad_s = b.clamp(-0.1, 0.1);
+        if positive(self.last_dt_s) && used > 0 {
+            let b = fsub(
+                self.yaw_bias_rad_s,
+                fmul(self.cfg.yaw_bias_gain_per_s, dpsi),
+            );
+            self.yaw_bias_rad_s = clamp_sym(b, 0.1);
         }
         self.ekf.x[IPSI] = wrap(self.ekf.x[IPSI]);
-        self.ekf.x[IZ] = self.ekf.x[IZ].min(-0.05);
+        // `min(-0.05)`: NaN (which `min` replaces) and anything above -0.05 become -0.05.
+        let zb = crate::quat::bits(self.ekf.x[IZ]);
+        if zb < (-0.05f32).to_bits() || zb & 0x7fff_ffff > 0x7f80_0000 {
+            self.ekf.x[IZ] = -0.05;
+        }
         self.stats.channels_used += used;
         self.stats.channels_gated += gated;
         (used, gated)
@@ -599,10 +679,10 @@ impl FullEstimator {
                 health.insert(Health::TIME_BACKWARDS);
                 return self.estimate(f.t_us, health | self.last_health);
             }
-            Some(t0) => (f.t_us - t0) as f32 * 1e-6,
+            Some(t0) => us_to_s(f.t_us - t0),
         };
         self.last_opt_us = Some(f.t_us);
-        if dt > self.cfg.max_dt_s {
+        if gt(dt, self.cfg.max_dt_s) {
             health.insert(Health::TIME_GAP);
             self.initialised = false;
         }
@@ -611,9 +691,9 @@ impl FullEstimator {
         } else {
             [1.0, 0.0, 0.0, 0.0]
         };
-        self.frame_tilt_r = rotation(self.frame_tilt_q);
+        self.frame_tilt_r = rotation32(self.frame_tilt_q);
         let m = self.measurements(f, &mut health);
-        let valid = m.var.iter().flatten().filter(|v| **v > 0.0).count();
+        let valid = m.var.iter().flatten().filter(|v| positive(**v)).count();
         if !self.initialised {
             self.yaw_accum_rad = 0.0;
             self.imu_dt_accum_s = 0.0;
@@ -626,16 +706,18 @@ impl FullEstimator {
             let vx_before = self.ekf.x[IV];
             self.last_dt_s = dt;
             self.predict(dt);
-            self.prior = Prior {
-                t_us: f.t_us,
-                ekf: self.ekf,
-                cs: self.cs,
-                tracked_s: self.tracked_s,
-                m,
-                valid: true,
-            };
+            if self.keep_prior {
+                self.prior = Prior {
+                    t_us: f.t_us,
+                    ekf: self.ekf,
+                    cs: self.cs,
+                    tracked_s: self.tracked_s,
+                    m,
+                    valid: true,
+                };
+            }
             let (used, gated) = self.update(&m, &mut health, None);
-            self.tracked_s += dt;
+            self.tracked_s = fadd(self.tracked_s, dt);
             if used == 0 {
                 health.insert(Health::COASTING);
                 self.unseen_s += dt;
@@ -647,9 +729,10 @@ impl FullEstimator {
             } else {
                 self.bad_frames = 0;
             }
-            if dt > 0.0 {
-                let a = (self.ekf.x[IV] - vx_before) / dt;
-                self.fwd_accel_m_s2 = 0.8 * self.fwd_accel_m_s2 + 0.2 * a.clamp(-3.0, 3.0);
+            if positive(dt) {
+                let a = fsub(self.ekf.x[IV], vx_before) / dt;
+                self.fwd_accel_m_s2 =
+                    fadd(fmul(0.8, self.fwd_accel_m_s2), fmul(0.2, clamp_sym(a, 3.0)));
             }
             if !self.ekf.finite()
                 || self.unseen_s > self.cfg.lost_timeout_s
@@ -713,14 +796,14 @@ impl FullEstimator {
         // Half-angle of the yaw without a second sine: q = qz(yaw) ⊗ q_tilt.
         // Half angle of the heading from the cached (cos, sin): no sine here.
         let [cy, sy] = self.cs;
-        let c = libm::sqrtf((0.5 * (1.0 + cy)).max(0.0));
-        let s = libm::sqrtf((0.5 * (1.0 - cy)).max(0.0));
-        let s = if sy < 0.0 { -s } else { s };
+        let c = libm::sqrtf(max0(fmul(0.5, fadd(1.0, cy))));
+        let s = libm::sqrtf(max0(fmul(0.5, fsub(1.0, cy))));
+        let s = if gt(0.0, sy) { -s } else { s };
         let q = [
-            c * qt[0] - s * qt[3],
-            c * qt[1] - s * qt[2],
-            c * qt[2] + s * qt[1],
-            c * qt[3] + s * qt[0],
+            fsub(fmul(c, qt[0]), fmul(s, qt[3])),
+            fsub(fmul(c, qt[1]), fmul(s, qt[2])),
+            fadd(fmul(c, qt[2]), fmul(s, qt[1])),
+            fadd(fmul(c, qt[3]), fmul(s, qt[0])),
         ];
         let mut cov = [0.0f32; 9];
         for a in 0..3 {
@@ -817,4 +900,40 @@ fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
     let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
     let k = fsub(1.5, fmul(0.5, fadd(fmul(c, c), fmul(s, s))));
     [fmul(c, k), fmul(s, k)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{max0, positive, us_to_s};
+
+    /// The integer forms against the float expressions they replace, on every special value and
+    /// a million random bit patterns.
+    #[test]
+    fn integer_compares_are_the_float_ones() {
+        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let specials = [
+            0.0f32,
+            -0.0,
+            1e-45,
+            -1e-45,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        for k in 0..1_000_000 {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            let v = specials
+                .get(k)
+                .copied()
+                .unwrap_or(f32::from_bits(st as u32));
+            assert_eq!(positive(v), v > 0.0, "{v:e}");
+            let want = if v.is_nan() || v < 0.0 { 0.0 } else { v };
+            assert_eq!(max0(v).to_bits(), want.to_bits(), "{v:e}");
+            let d = st >> (k % 64);
+            assert_eq!(us_to_s(d).to_bits(), (d as f32 * 1e-6).to_bits(), "{d}");
+        }
+    }
 }

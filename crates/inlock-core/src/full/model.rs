@@ -190,6 +190,35 @@ pub fn rotation<T: Real>(q: [T; 4]) -> [[T; 3]; 3] {
     ]
 }
 
+/// [`rotation`] in f32 by the inlined IEEE operations (the same bits, a third of the cost on the
+/// soft-float MCU).
+pub fn rotation32(q: [f32; 4]) -> [[f32; 3]; 3] {
+    let [w, x, y, z] = q;
+    let diag = |a: f32, b: f32| fsub(1.0, fmul(2.0, fadd(fmul(a, a), fmul(b, b))));
+    let off = |a: f32, b: f32, c: f32, d: f32, plus: bool| {
+        let (p, q) = (fmul(a, b), fmul(c, d));
+        fmul(2.0, if plus { fadd(p, q) } else { fsub(p, q) })
+    };
+    [
+        [diag(y, z), off(x, y, w, z, false), off(x, z, w, y, true)],
+        [off(x, y, w, z, true), diag(x, z), off(y, z, w, x, false)],
+        [off(x, z, w, y, false), off(y, z, w, x, true), diag(x, y)],
+    ]
+}
+
+/// `v.clamp(-lim, lim)` for `lim > 0` by integer compares on the bit patterns (a soft-float
+/// compare is a call): the same result for every `v`, NaN included.
+#[inline(always)]
+pub fn clamp_sym(v: f32, lim: f32) -> f32 {
+    let (b, l) = (v.to_bits(), lim.to_bits());
+    let m = b & 0x7fff_ffff;
+    if m > l && m <= 0x7f80_0000 {
+        f32::from_bits((b & 0x8000_0000) | l)
+    } else {
+        v
+    }
+}
+
 /// `R v`.
 pub fn rotate<T: Real>(r: &[[T; 3]; 3], v: [T; 3]) -> [T; 3] {
     [dot(r[0], v), dot(r[1], v), dot(r[2], v)]
@@ -514,7 +543,7 @@ pub fn theta2_series(w: f32) -> (f32, f32) {
 /// `acosf` beyond (wide angles, e.g. the multi-start solve far from the beacon).
 #[inline]
 fn theta2(u: f32) -> (f32, f32) {
-    let w = 1.0 - u;
+    let w = fsub(1.0, u);
     if crate::quat::gt(THETA_SERIES_MAX_W, w) {
         theta2_series(w)
     } else {
@@ -567,7 +596,7 @@ pub fn ln_amplitude_jac(
     let inv_d2 = fmul(inv_dd, inv_dd);
     let ax = led.axis;
     let ad = add_nzf(fmul(ax[2], d[2]), lin2f(d[0], ax[0], d[1], ax[1]));
-    let u = fmul(ad, inv_dd).clamp(-1.0, 1.0);
+    let u = clamp_sym(fmul(ad, inv_dd), 1.0);
     let (th2, dth2_dw) = theta2(u);
     let expo = fsub(fadd(led.ln_gamma, ln_gain_pd), fmul(led.k, th2));
     let inv_geo = fmul(fmul(d2, dd), inv_md);
@@ -642,6 +671,24 @@ mod approx_tests {
             assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()));
         }
         assert_eq!(ln_approx(1.0), 0.0);
+    }
+
+    #[test]
+    fn rotation32_is_rotation() {
+        let mut st = 0x2545_f491_4f6c_dd1du64;
+        for k in 0..200_000 {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            // Unit and non-unit quaternions, exact zeros among the components.
+            let c =
+                |s: u64| ((s & 0xffff) as f32 / 32768.0 - 1.0) * if k % 7 == 0 { 0.0 } else { 1.0 };
+            let q = [c(st), c(st >> 16), c(st >> 32), c(st >> 48)];
+            let (got, want) = (rotation32(q), rotation(q));
+            for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
+                assert_eq!(g.to_bits(), w.to_bits(), "{q:?}");
+            }
+        }
     }
 
     #[test]

@@ -228,15 +228,20 @@ pub fn chol_solve4(a: &[[f32; 4]; 4], b: &[f32; 4]) -> Option<[f32; 4]> {
 /// Wraps an angle to (-pi, pi].
 pub fn wrap(a: f32) -> f32 {
     use core::f32::consts::PI;
-    let mut a = a;
-    if !a.is_finite() {
+    let m = crate::quat::bits(a) & 0x7fff_ffff;
+    // |a| < pi, the common case, by an integer compare (a soft-float compare is a call).
+    if m < PI.to_bits() {
+        return a;
+    }
+    if m >= 0x7f80_0000 {
         return 0.0;
     }
+    let mut a = a;
     while a > PI {
-        a -= 2.0 * PI;
+        a = fsub(a, 2.0 * PI);
     }
     while a <= -PI {
-        a += 2.0 * PI;
+        a = fadd(a, 2.0 * PI);
     }
     a
 }

@@ -842,12 +842,7 @@ fn turning_tilt_run(
 ) -> (f64, [f32; 2]) {
     let g = 9.80665;
     let dt = 0.01;
-    let gains = TiltGains {
-        kp: 1.0,
-        ki: 0.02,
-        accel_bias_gain_per_s: 1.0 / 3.0,
-        accel_gate_m_s2: 1.0,
-    };
+    let gains = TiltGains::new(1.0, 0.02, 1.0 / 3.0, 1.0);
     let mut f = TiltFilter::default();
     let (mut psi, mut worst) = (0.0f64, 0.0f64);
     let steps = (seconds / dt) as usize;

@@ -18,7 +18,7 @@
 //! part). Removing the bias only afterwards, from the mean of `u`, is not enough: the biased
 //! filter lags in every turn by `r·kp/(kp + iω)` (20 mrad at 2 rad/s).
 
-use super::model::{dot32, fadd, fmul, fsub};
+use super::model::{clamp_sym, dot32, fadd, fmul, fsub};
 use crate::quat::{finite, gt};
 
 /// Gravity, m/s².
@@ -54,19 +54,6 @@ fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
         fsub(fmul(a[2], b[0]), fmul(a[0], b[2])),
         fsub(fmul(a[0], b[1]), fmul(a[1], b[0])),
     ]
-}
-
-/// `v.clamp(-lim, lim)` for `lim > 0` by integer compares on the bit patterns (a soft-float
-/// compare is a call): the same result for every `v`, NaN included.
-#[inline(always)]
-fn clamp_sym(v: f32, lim: f32) -> f32 {
-    let (b, l) = (v.to_bits(), lim.to_bits());
-    let m = b & 0x7fff_ffff;
-    if m > l && m <= 0x7f80_0000 {
-        f32::from_bits((b & 0x8000_0000) | l)
-    } else {
-        v
-    }
 }
 
 fn normalise(v: [f32; 3]) -> Option<[f32; 3]> {
@@ -116,12 +103,11 @@ impl TiltFilter {
             fsub(fsub(accel[1], kin_accel[1]), ab[1]),
             fsub(accel[2], kin_accel[2]),
         ];
-        let (kp, ki, accel_gate_m_s2) = (gains.kp, gains.ki, gains.accel_gate_m_s2);
+        let (kp, ki) = (gains.kp, gains.ki);
         // Gate on |f|² (no square root for rejected samples).
         let f2 = dot32(f, f);
-        let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
-        let hi = G_M_S2 + accel_gate_m_s2;
-        let measured_up = if gt(f2, fmul(lo, lo)) && gt(fmul(hi, hi), f2) {
+        let (lo2, hi2) = gains.gate_f2;
+        let measured_up = if gt(f2, lo2) && gt(hi2, f2) {
             normalise(f)
         } else {
             None
@@ -185,16 +171,38 @@ pub struct TiltGains {
     pub ki: f32,
     /// Accelerometer-bias integral gain, 1/s (0: no bias estimate).
     pub accel_bias_gain_per_s: f32,
-    /// Samples whose specific-force norm differs from g by more than this do not correct, m/s².
-    pub accel_gate_m_s2: f32,
+    /// The accelerometer gate as bounds on `|f|²`, (m/s²)² (computed once, not per sample).
+    gate_f2: (f32, f32),
+}
+
+impl TiltGains {
+    /// Gains; samples whose specific-force norm differs from g by more than `accel_gate_m_s2`
+    /// do not correct.
+    pub fn new(kp: f32, ki: f32, accel_bias_gain_per_s: f32, accel_gate_m_s2: f32) -> Self {
+        let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
+        let hi = G_M_S2 + accel_gate_m_s2;
+        TiltGains {
+            kp,
+            ki,
+            accel_bias_gain_per_s,
+            gate_f2: (lo * lo, hi * hi),
+        }
+    }
 }
 
 /// The shortest rotation (body → level) taking the body-frame up vector `u` onto `+z`.
 pub fn tilt_quaternion(u: [f32; 3]) -> [f32; 4] {
-    let uz = u[2].max(-0.999_999);
-    let w = libm::sqrtf(0.5 * (1.0 + uz));
-    let k = 1.0 / libm::sqrtf(2.0 * (1.0 + uz));
-    [w, u[1] * k, -u[0] * k, 0.0]
+    // `u[2].max(-0.999_999)` by an integer compare (NaN, which `max` replaces, included).
+    let b = crate::quat::bits(u[2]);
+    let uz = if b > (-0.999_999f32).to_bits() || b & 0x7fff_ffff > 0x7f80_0000 {
+        -0.999_999
+    } else {
+        u[2]
+    };
+    let one_uz = fadd(1.0, uz);
+    let w = libm::sqrtf(fmul(0.5, one_uz));
+    let k = 1.0 / libm::sqrtf(fmul(2.0, one_uz));
+    [w, fmul(u[1], k), fmul(-u[0], k), 0.0]
 }
 
 #[cfg(test)]
@@ -223,7 +231,7 @@ mod tests {
             } else {
                 f32::from_bits(st as u32)
             };
-            for lim in [0.2f32, 2.0] {
+            for lim in [0.2f32, 1.0, 2.0, 3.0] {
                 let (got, want) = (clamp_sym(v, lim), v.clamp(-lim, lim));
                 assert!(
                     got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),

@@ -441,7 +441,8 @@ pub struct Block<'a> {
 }
 
 impl Ekf {
-    /// Opens a block of updates (see [`Block`]).
+    /// Opens a block of updates (see [`Block`]); inlined so the block is built in place.
+    #[inline(always)]
     pub fn block(&mut self) -> Block<'_> {
         let mut b = Block {
             ekf: self,
@@ -593,16 +594,16 @@ fn fixed_update(
     }
     let q = &fp.q;
     // acc_i = Σ_k q[i][idx_k] Y_k: |q| < 2^31, |Y| < 2^24, six terms.
-    let mut acc = [0i64; N];
-    let mut amax = 0u64;
-    for (a, row) in acc.iter_mut().zip(q.iter()) {
+    // (Built in place: a zeroed array filled afterwards costs a memset per update.)
+    let acc: [i64; N] = core::array::from_fn(|i| {
+        let row = &q[i];
         let mut s = 0i64;
         for k in 0..6 {
             s += i64::from(row[idx[k]]) * i64::from(y[k]);
         }
-        *a = s;
-        amax |= s.unsigned_abs();
-    }
+        s
+    });
+    let amax = acc.iter().fold(0u64, |m, a| m | a.unsigned_abs());
     // A_i = acc_i 2^-sa, the largest in [2^29, 2^30) (or all zero).
     let sa = if amax == 0 {
         0

@@ -561,89 +561,91 @@ impl FullEstimator {
         // initialisation's transient they would lock in wrong (they hardly change afterwards).
         let learn_offsets = ge(self.tracked_s, self.cfg.offset_learn_after_s);
         // The frame's updates in one block: the covariance converted to block floating point
-        // once, not once per channel (written back when `blk` is dropped).
-        let mut blk = self.ekf.block();
-        for j in 0..PD_COUNT {
-            for i in 0..self.pre.n_leds {
-                let var = m.var[j][i];
-                let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
-                if !positive(var) {
-                    if let Some(r) = report.as_deref_mut() {
-                        push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Unused);
+        // once, not once per channel (written back in place at the end of the scope; a
+        // `drop(blk)` would move, i.e. copy, it first).
+        {
+            let mut blk = self.ekf.block();
+            for j in 0..PD_COUNT {
+                for i in 0..self.pre.n_leds {
+                    let var = m.var[j][i];
+                    let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
+                    if !positive(var) {
+                        if let Some(r) = report.as_deref_mut() {
+                            push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Unused);
+                        }
+                        continue;
                     }
-                    continue;
-                }
-                let Some(cj) = ch[j][i] else {
-                    if let Some(r) = report.as_deref_mut() {
-                        push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Invalid);
-                    }
-                    continue;
-                };
-                let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
-                let x = blk.x();
-                let dx = [
-                    fsub(x[IX], x0[IX]),
-                    fsub(x[IY], x0[IY]),
-                    fsub(x[IZ], x0[IZ]),
-                    wrap(fsub(x[IPSI], x0[IPSI])),
-                ];
-                // The common log gain enters with unit weight: its current value, not a change.
-                // ln(v - o) moves by -(o - o0) / V when the offset estimate moves from o0, with V
-                // the *predicted* amplitude v·e^-(r0 - c) ≈ v (1 - (r0 - c)): with the measured v
-                // the slope would correlate with the noise, and that correlation drags the
-                // three offsets together by millivolts over a minute (2 cm of height at 3 m).
-                let r0 = cj.residual(m.v[j][i]);
-                let h_off = if learn_offsets {
-                    fsub(fadd(1.0, r0), x0[IC]) / m.v[j][i]
-                } else {
-                    0.0
-                };
-                // The plain expression's operations in its order, by the inlined IEEE ones.
-                let hdx = fadd(
-                    fadd(
-                        fadd(fmul(h[0], dx[0]), fmul(h[1], dx[1])),
-                        fmul(h[2], dx[2]),
-                    ),
-                    fmul(h[3], dx[3]),
-                );
-                let nu = fsub(
-                    fsub(fsub(r0, x[IC]), hdx),
-                    fmul(h_off, fsub(x[IO + j], x0[IO + j])),
-                );
-                // Only for the report (host side): the prior's and the sequential S.
-                let sv = p0.as_ref().map(|p0| {
-                    (
-                        innovation_var(p0, &h, IO + j, h_off, var),
-                        innovation_var(&blk.covariance(), &h, IO + j, h_off, var),
-                    )
-                });
-                let outcome = blk.update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
-                let status = match outcome {
-                    Update::Used => {
-                        used += 1;
-                        RowStatus::Applied
-                    }
-                    Update::Gated => {
-                        gated += 1;
-                        health.insert(Health::REJECT_GATE);
-                        RowStatus::Gated
-                    }
-                    Update::Degenerate => {
-                        health.insert(Health::REJECT_DEGENERATE);
-                        RowStatus::Invalid
-                    }
-                };
-                if let (Some(r), Some((s_prior, s_seq))) = (report.as_deref_mut(), sv) {
-                    let nis = if status == RowStatus::Invalid {
-                        f32::NAN
-                    } else {
-                        nu * nu / s_seq
+                    let Some(cj) = ch[j][i] else {
+                        if let Some(r) = report.as_deref_mut() {
+                            push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Invalid);
+                        }
+                        continue;
                     };
-                    push_row(r, kind, j, r0 - x0[IC], s_prior, nis, status);
+                    let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
+                    let x = blk.x();
+                    let dx = [
+                        fsub(x[IX], x0[IX]),
+                        fsub(x[IY], x0[IY]),
+                        fsub(x[IZ], x0[IZ]),
+                        wrap(fsub(x[IPSI], x0[IPSI])),
+                    ];
+                    // The common log gain enters with unit weight: its current value, not a change.
+                    // ln(v - o) moves by -(o - o0) / V when the offset estimate moves from o0, with V
+                    // the *predicted* amplitude v·e^-(r0 - c) ≈ v (1 - (r0 - c)): with the measured v
+                    // the slope would correlate with the noise, and that correlation drags the
+                    // three offsets together by millivolts over a minute (2 cm of height at 3 m).
+                    let r0 = cj.residual(m.v[j][i]);
+                    let h_off = if learn_offsets {
+                        fsub(fadd(1.0, r0), x0[IC]) / m.v[j][i]
+                    } else {
+                        0.0
+                    };
+                    // The plain expression's operations in its order, by the inlined IEEE ones.
+                    let hdx = fadd(
+                        fadd(
+                            fadd(fmul(h[0], dx[0]), fmul(h[1], dx[1])),
+                            fmul(h[2], dx[2]),
+                        ),
+                        fmul(h[3], dx[3]),
+                    );
+                    let nu = fsub(
+                        fsub(fsub(r0, x[IC]), hdx),
+                        fmul(h_off, fsub(x[IO + j], x0[IO + j])),
+                    );
+                    // Only for the report (host side): the prior's and the sequential S.
+                    let sv = p0.as_ref().map(|p0| {
+                        (
+                            innovation_var(p0, &h, IO + j, h_off, var),
+                            innovation_var(&blk.covariance(), &h, IO + j, h_off, var),
+                        )
+                    });
+                    let outcome = blk.update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
+                    let status = match outcome {
+                        Update::Used => {
+                            used += 1;
+                            RowStatus::Applied
+                        }
+                        Update::Gated => {
+                            gated += 1;
+                            health.insert(Health::REJECT_GATE);
+                            RowStatus::Gated
+                        }
+                        Update::Degenerate => {
+                            health.insert(Health::REJECT_DEGENERATE);
+                            RowStatus::Invalid
+                        }
+                    };
+                    if let (Some(r), Some((s_prior, s_seq))) = (report.as_deref_mut(), sv) {
+                        let nis = if status == RowStatus::Invalid {
+                            f32::NAN
+                        } else {
+                            nu * nu / s_seq
+                        };
+                        push_row(r, kind, j, r0 - x0[IC], s_prior, nis, status);
+                    }
                 }
             }
         }
-        drop(blk);
         let dpsi = wrap(fsub(self.ekf.x[IPSI], x0[IPSI]));
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over

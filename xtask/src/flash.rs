@@ -70,13 +70,9 @@ pub const EXPECTED_FLASH_CONFIG: [u8; 16] = [
 /// Debian's package for the loader.
 const LOADER_INSTALL: &str = "sudo apt-get install teensy-loader-cli";
 
-/// The firmware workspace's target folder: firmware/target, or `INLOCK_FIRMWARE_TARGET_DIR`
-/// (passed to cargo as `--target-dir`; lets several people build on one tree).
-pub fn firmware_target_dir() -> PathBuf {
-    std::env::var_os("INLOCK_FIRMWARE_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join("firmware/target"))
-}
+/// The firmware workspace's target folder (owned by `util`, which hands it to every firmware
+/// cargo command; re-exported here for the image paths of `mcu-bench`).
+pub use crate::util::firmware_target_dir;
 
 /// The firmware's release ELF (the last build, whichever mode).
 pub fn firmware_elf() -> PathBuf {
@@ -93,9 +89,7 @@ pub fn build_release() -> Result<PathBuf> {
 pub fn build_mode(mode: FirmwareMode) -> Result<PathBuf> {
     sh(firmware_cargo()
         .args(["build", "--release", "-p", "inlock-firmware"])
-        .args(mode.features())
-        .arg("--target-dir")
-        .arg(firmware_target_dir()))?;
+        .args(mode.features()))?;
     let elf = firmware_elf();
     if mode == FirmwareMode::Paper {
         return Ok(elf);

@@ -19,12 +19,21 @@ pub fn cargo() -> Command {
     cmd
 }
 
-/// The firmware workspace's cargo: run from inside `firmware/` so its `.cargo/config.toml` applies.
+/// The firmware workspace's target folder: firmware/target, or `INLOCK_FIRMWARE_TARGET_DIR`
+/// (lets several people build on one tree). Every [`firmware_cargo`] command builds there.
+pub fn firmware_target_dir() -> PathBuf {
+    std::env::var_os("INLOCK_FIRMWARE_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("firmware/target"))
+}
+
+/// The firmware workspace's cargo: run from inside `firmware/` so its `.cargo/config.toml` applies,
+/// building into [`firmware_target_dir`] (as `CARGO_TARGET_DIR`, which also keeps the host
+/// workspace's target dir from leaking into the firmware build).
 pub fn firmware_cargo() -> Command {
     let mut cmd = cargo();
     cmd.current_dir(root().join("firmware"));
-    // The host workspace's target dir must not leak into the firmware build.
-    cmd.env_remove("CARGO_TARGET_DIR");
+    cmd.env("CARGO_TARGET_DIR", firmware_target_dir());
     cmd
 }
 
@@ -61,4 +70,21 @@ pub fn on_path(program: &str) -> bool {
     std::env::var_os("PATH")
         .map(|paths| std::env::split_paths(&paths).any(|p| p.join(program).is_file()))
         .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn firmware_cargo_builds_in_the_firmware_target_dir() {
+        let cmd = firmware_cargo();
+        let dir = cmd
+            .get_envs()
+            .find(|(k, _)| *k == "CARGO_TARGET_DIR")
+            .and_then(|(_, v)| v)
+            .map(PathBuf::from);
+        assert_eq!(dir, Some(firmware_target_dir()));
+        assert_eq!(cmd.get_current_dir(), Some(root().join("firmware").as_path()));
+    }
 }

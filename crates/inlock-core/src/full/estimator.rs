@@ -151,7 +151,7 @@ impl FullEstimator {
         FullEstimator {
             cfg: *cfg,
             pre: Pre::new(&cal.params),
-            tilt: TiltFilter::default(),
+            tilt: TiltFilter::new(cfg.accel_gate_m_s2),
             ekf: Ekf::new(X0, DIAG0),
             initialised: false,
             last_imu_us: None,
@@ -168,16 +168,15 @@ impl FullEstimator {
             yaw_bias_rad_s: 0.0,
             last_dt_s: 0.0,
             frame_rate_rad_s: 0.0,
-            tilt_gains: TiltGains::new(
-                cfg.tilt_kp,
-                cfg.tilt_ki,
-                if cfg.accel_bias_tau_s > 0.0 {
+            tilt_gains: TiltGains {
+                kp: cfg.tilt_kp,
+                ki: cfg.tilt_ki,
+                accel_bias_gain_per_s: if cfg.accel_bias_tau_s > 0.0 {
                     1.0 / cfg.accel_bias_tau_s
                 } else {
                     0.0
                 },
-                cfg.accel_gate_m_s2,
-            ),
+            },
             tracked_s: 0.0,
             prior: Prior {
                 t_us: 0,
@@ -279,8 +278,22 @@ impl FullEstimator {
         };
         self.last_imu_us = Some(s.t_us);
         self.imu_seen = true;
-        let wz = s.gyro_rad_s[2];
-        self.last_gyro_z = wz;
+        self.last_gyro_z = s.gyro_rad_s[2];
+        let rate = self.tilt.propagate(s.gyro_rad_s, s.accel_m_s2, dt);
+        self.yaw_accum_rad = fadd(self.yaw_accum_rad, fmul(rate, dt));
+        self.imu_dt_accum_s = fadd(self.imu_dt_accum_s, dt);
+        // The accelerometer corrects once per optical frame; without frames, every 0.1 s.
+        if gt(self.tilt.pending_s(), 0.1) {
+            self.correct_tilt();
+        }
+        h
+    }
+
+    /// The tilt filter's accelerometer correction with the mean of the IMU samples since the
+    /// last one, the robot's own acceleration removed (from the EKF's velocity and the samples'
+    /// mean yaw rate).
+    fn correct_tilt(&mut self) {
+        let wz = self.tilt.pending_gyro_z();
         let [vx, vy] = if self.initialised {
             self.body_velocity(wz)
         } else {
@@ -293,17 +306,12 @@ impl FullEstimator {
         let learn_bias = self.initialised && ge(self.tracked_s, self.cfg.offset_learn_after_s);
         let mut gains = self.tilt_gains;
         if learn_bias {
-            self.accel_bias_learnt_s = fadd(self.accel_bias_learnt_s, dt);
+            self.accel_bias_learnt_s = fadd(self.accel_bias_learnt_s, self.tilt.pending_s());
         } else {
             gains.accel_bias_gain_per_s = 0.0;
             gains.ki = 0.0;
         }
-        let rate = self
-            .tilt
-            .update(s.gyro_rad_s, s.accel_m_s2, kin, dt, &gains);
-        self.yaw_accum_rad = fadd(self.yaw_accum_rad, fmul(rate, dt));
-        self.imu_dt_accum_s = fadd(self.imu_dt_accum_s, dt);
-        h
+        self.tilt.correct(kin, &gains);
     }
 
     /// Velocity of PD A in the robot frame (forward, left) at yaw rate `rate`, m/s.
@@ -688,6 +696,7 @@ impl FullEstimator {
             health.insert(Health::TIME_GAP);
             self.initialised = false;
         }
+        self.correct_tilt();
         self.frame_tilt_q = if self.cfg.use_imu_tilt {
             self.level_tilt()
         } else {

@@ -832,18 +832,25 @@ fn last_update_replays_the_step_exactly() {
 }
 
 /// The tilt filter driven by a robot turning at `rate(t)` rad/s on a surface of world-fixed
-/// slope `(sx, sy)` (rad, small) with a body-fixed accelerometer bias: returns the largest
-/// up-vector error over the last 10 s (rad) and the final bias estimate (m/s²).
+/// slope `(sx, sy)` (rad, small) with a body-fixed accelerometer bias, the accelerometer
+/// correcting every `per_correction` samples (3: once per optical frame, as the estimator
+/// does): returns the largest up-vector error over the last 10 s (rad) and the final bias
+/// estimate (m/s²).
 fn turning_tilt_run(
     slope: [f64; 2],
     bias: [f64; 2],
     seconds: f64,
+    per_correction: usize,
     rate: impl Fn(f64) -> f64,
 ) -> (f64, [f32; 2]) {
     let g = 9.80665;
     let dt = 0.01;
-    let gains = TiltGains::new(1.0, 0.02, 1.0 / 3.0, 1.0);
-    let mut f = TiltFilter::default();
+    let gains = TiltGains {
+        kp: 1.0,
+        ki: 0.02,
+        accel_bias_gain_per_s: 1.0 / 3.0,
+    };
+    let mut f = TiltFilter::new(1.0);
     let (mut psi, mut worst) = (0.0f64, 0.0f64);
     let steps = (seconds / dt) as usize;
     for k in 0..steps {
@@ -859,7 +866,10 @@ fn turning_tilt_run(
             (g * uy + bias[1]) as f32,
             g as f32,
         ];
-        f.update([0.0, 0.0, w as f32], accel, [0.0; 3], dt as f32, &gains);
+        f.propagate([0.0, 0.0, w as f32], accel, dt as f32);
+        if (k + 1) % per_correction == 0 {
+            f.correct([0.0; 3], &gains);
+        }
         if t > seconds - 10.0 {
             let u = f.up_body();
             let e = libm::hypot(f64::from(u[0]) - ux, f64::from(u[1]) - uy);
@@ -874,18 +884,23 @@ fn tilt_filter_learns_a_body_fixed_accelerometer_bias_while_turning() {
     // A figure-eight's yaw rate: ±1 rad/s, changing sign every 6 s.
     let eight = |t: f64| libm::sin(2.0 * core::f64::consts::PI * t / 12.0);
     // 0.3 / -0.25 m/s² is 31 / 25 mrad of false tilt (the BNO055's ±0.4 m/s² class).
-    let (worst, b) = turning_tilt_run([0.0, 0.0], [0.3, -0.25], 60.0, eight);
-    std::println!("level: worst tilt error {worst:.4} rad, bias {b:?}");
-    // 2 mrad: a tenth of the bias and below the floor's slopes.
-    assert!(worst < 0.002, "tilt error {worst} rad");
-    assert!(
-        (b[0] - 0.3).abs() < 0.02 && (b[1] + 0.25).abs() < 0.02,
-        "bias {b:?}"
-    );
-    // A world-fixed 40 mrad slope on a 1 rad/s circle turns in the body frame, so the bias loop
-    // (rate 1/3 s) takes only kb / √(kb² + ω²) = 32 % of it for bias: 12.6 mrad of tilt error,
-    // 16 with the filter's own lag. (Removing the mean tilt instead would take all of it.)
-    let (worst, b) = turning_tilt_run([0.04, 0.0], [0.3, -0.25], 60.0, |_| 1.0);
-    std::println!("slope: worst tilt error {worst:.4} rad, bias {b:?}");
-    assert!(worst < 0.016, "tilt error on a slope {worst} rad");
+    // Correcting with every sample and with the mean of three (the estimator's frame): the
+    // correction's bandwidth (0.16 Hz) is far below both rates, so the same bounds hold.
+    for per_correction in [1, 3] {
+        let (worst, b) = turning_tilt_run([0.0, 0.0], [0.3, -0.25], 60.0, per_correction, eight);
+        std::println!("level, 1/{per_correction}: worst tilt error {worst:.4} rad, bias {b:?}");
+        // 2 mrad: a tenth of the bias and below the floor's slopes.
+        assert!(worst < 0.002, "tilt error {worst} rad");
+        assert!(
+            (b[0] - 0.3).abs() < 0.02 && (b[1] + 0.25).abs() < 0.02,
+            "bias {b:?}"
+        );
+        // A world-fixed 40 mrad slope on a 1 rad/s circle turns in the body frame, so the bias
+        // loop (rate 1/3 s) takes only kb / √(kb² + ω²) = 32 % of it for bias: 12.6 mrad of
+        // tilt error, 16 with the filter's own lag. (Removing the mean tilt instead would take
+        // all of it.)
+        let (worst, b) = turning_tilt_run([0.04, 0.0], [0.3, -0.25], 60.0, per_correction, |_| 1.0);
+        std::println!("slope, 1/{per_correction}: worst tilt error {worst:.4} rad, bias {b:?}");
+        assert!(worst < 0.016, "tilt error on a slope {worst} rad");
+    }
 }

@@ -35,15 +35,39 @@ pub struct TiltFilter {
     bias_rad_s: [f32; 3],
     accel_bias_m_s2: [f32; 2],
     initialised: bool,
+    /// The accelerometer gate as bounds on `|f|²`, (m/s²)².
+    gate_f2: (f32, f32),
+    pending: Pending,
+}
+
+/// Sums of the IMU samples since the last accelerometer correction.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Pending {
+    accel: [f32; 3],
+    gyro_z: f32,
+    samples: u32,
+    dt_s: f32,
 }
 
 impl Default for TiltFilter {
     fn default() -> Self {
+        Self::new(1.0)
+    }
+}
+
+impl TiltFilter {
+    /// A filter whose accelerometer samples (and frame means) correct only when their norm is
+    /// within `accel_gate_m_s2` of g.
+    pub fn new(accel_gate_m_s2: f32) -> Self {
+        let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
+        let hi = G_M_S2 + accel_gate_m_s2;
         TiltFilter {
             up_body: [0.0, 0.0, 1.0],
             bias_rad_s: [0.0; 3],
             accel_bias_m_s2: [0.0; 2],
             initialised: false,
+            gate_f2: (lo * lo, hi * hi),
+            pending: Pending::default(),
         }
     }
 }
@@ -86,9 +110,132 @@ impl TiltFilter {
         self.accel_bias_m_s2
     }
 
-    /// One IMU step: `gyro` rad/s and `accel` m/s² in the body frame, `kin_accel` the body's own
-    /// acceleration in the body frame (m/s²), `dt` s. Returns the yaw rate about world z, rad/s.
-    #[allow(clippy::too_many_arguments)]
+    /// One IMU sample, gyroscope part: `gyro` rad/s and `accel` m/s² in the body frame, `dt` s.
+    /// Propagates the up vector and keeps the accelerometer sample for the next
+    /// [`TiltFilter::correct`]. Returns the yaw rate about world z, rad/s.
+    ///
+    /// The accelerometer corrects once per optical frame (every ~3 samples) with the mean of its
+    /// samples: the correction's bandwidth (`kp` = 1 rad/s, 0.16 Hz) is far below that rate, and
+    /// the step's cost on the MCU drops by two of every three corrections (a division and a
+    /// square root each).
+    pub fn propagate(&mut self, gyro: [f32; 3], accel: [f32; 3], dt: f32) -> f32 {
+        if !self.initialised {
+            // The first sample whose norm is that of gravity sets the tilt.
+            let f = [
+                fsub(accel[0], self.accel_bias_m_s2[0]),
+                fsub(accel[1], self.accel_bias_m_s2[1]),
+                accel[2],
+            ];
+            let f2 = dot32(f, f);
+            let (lo2, hi2) = self.gate_f2;
+            if gt(f2, lo2)
+                && gt(hi2, f2)
+                && let Some(m) = normalise(f)
+            {
+                self.up_body = m;
+                self.initialised = true;
+            }
+            return 0.0;
+        }
+        let w = [
+            fsub(gyro[0], self.bias_rad_s[0]),
+            fsub(gyro[1], self.bias_rad_s[1]),
+            fsub(gyro[2], self.bias_rad_s[2]),
+        ];
+        let yaw_rate = dot32(self.up_body, w);
+        self.step(w, dt);
+        let p = &mut self.pending;
+        p.accel = [
+            fadd(p.accel[0], accel[0]),
+            fadd(p.accel[1], accel[1]),
+            fadd(p.accel[2], accel[2]),
+        ];
+        p.gyro_z = fadd(p.gyro_z, gyro[2]);
+        p.samples += 1;
+        p.dt_s = fadd(p.dt_s, dt);
+        yaw_rate
+    }
+
+    /// `u += (u × w) dt`, renormalised by one Newton step (|u| stays within ~1e-4 of one per
+    /// step); a non-finite result is dropped.
+    fn step(&mut self, w: [f32; 3], dt: f32) {
+        let du = cross(self.up_body, w);
+        let u = [
+            fadd(self.up_body[0], fmul(du[0], dt)),
+            fadd(self.up_body[1], fmul(du[1], dt)),
+            fadd(self.up_body[2], fmul(du[2], dt)),
+        ];
+        let k = fsub(1.5, fmul(0.5, dot32(u, u)));
+        let u = [fmul(u[0], k), fmul(u[1], k), fmul(u[2], k)];
+        if finite(u[0]) && finite(u[1]) && finite(u[2]) && gt(u[2], -2.0) {
+            self.up_body = u;
+        }
+    }
+
+    /// Time the accelerometer samples waiting for [`TiltFilter::correct`] span, s.
+    pub fn pending_s(&self) -> f32 {
+        self.pending.dt_s
+    }
+
+    /// Mean gyroscope z rate of the samples waiting for [`TiltFilter::correct`], rad/s (0 when
+    /// none).
+    pub fn pending_gyro_z(&self) -> f32 {
+        match self.pending.samples {
+            0 => 0.0,
+            n => self.pending.gyro_z / n as f32,
+        }
+    }
+
+    /// The accelerometer correction with the mean of the samples since the last one:
+    /// `kin_accel` is the body's own mean acceleration over them (body frame, m/s²). Moves the
+    /// up vector toward the measured one (gain `kp` over the samples' time span), integrates
+    /// the gyro-bias and accelerometer-bias estimates, and clears the samples. `gains` also sets
+    /// which biases learn (zero gains: none).
+    pub fn correct(&mut self, kin_accel: [f32; 3], gains: &TiltGains) {
+        let p = core::mem::take(&mut self.pending);
+        if p.samples == 0 || !self.initialised {
+            return;
+        }
+        let dt = p.dt_s;
+        // The sum of the specific forces less n times the mean's corrections: its direction is
+        // the mean's, and the gate scales by n² (no division).
+        let n = p.samples as f32;
+        let ab = self.accel_bias_m_s2;
+        let f = [
+            fsub(p.accel[0], fmul(n, fadd(kin_accel[0], ab[0]))),
+            fsub(p.accel[1], fmul(n, fadd(kin_accel[1], ab[1]))),
+            fsub(p.accel[2], fmul(n, kin_accel[2])),
+        ];
+        // Gate on |f|² (no square root for rejected frames).
+        let f2 = dot32(f, f);
+        let n2 = fmul(n, n);
+        let (lo2, hi2) = self.gate_f2;
+        if gt(f2, fmul(n2, lo2))
+            && gt(fmul(n2, hi2), f2)
+            && let Some(m) = normalise(f)
+        {
+            // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
+            let e = cross(m, self.up_body);
+            let mut w = [0.0f32; 3];
+            let kdt = fmul(gains.ki, dt);
+            for a in 0..3 {
+                w[a] = fmul(gains.kp, e[a]);
+                let b = fsub(self.bias_rad_s[a], fmul(kdt, e[a]));
+                self.bias_rad_s[a] = clamp_sym(b, 0.2);
+            }
+            self.step(w, dt);
+        }
+        // A persistent body-frame tilt is accelerometer bias (m/s² per unit of tilt: g).
+        let kb = fmul(fmul(gains.accel_bias_gain_per_s, G_M_S2), dt);
+        for a in 0..2 {
+            let b = fadd(self.accel_bias_m_s2[a], fmul(kb, self.up_body[a]));
+            self.accel_bias_m_s2[a] = clamp_sym(b, 2.0);
+        }
+    }
+
+    /// One IMU step with its own correction ([`TiltFilter::propagate`], then
+    /// [`TiltFilter::correct`] with this sample alone): `kin_accel` the body's own acceleration
+    /// in the body frame (m/s²). Returns the yaw rate about world z, rad/s.
     pub fn update(
         &mut self,
         gyro: [f32; 3],
@@ -97,62 +244,9 @@ impl TiltFilter {
         dt: f32,
         gains: &TiltGains,
     ) -> f32 {
-        let ab = self.accel_bias_m_s2;
-        let f = [
-            fsub(fsub(accel[0], kin_accel[0]), ab[0]),
-            fsub(fsub(accel[1], kin_accel[1]), ab[1]),
-            fsub(accel[2], kin_accel[2]),
-        ];
-        let (kp, ki) = (gains.kp, gains.ki);
-        // Gate on |f|² (no square root for rejected samples).
-        let f2 = dot32(f, f);
-        let (lo2, hi2) = gains.gate_f2;
-        let measured_up = if gt(f2, lo2) && gt(hi2, f2) {
-            normalise(f)
-        } else {
-            None
-        };
-        if !self.initialised {
-            if let Some(m) = measured_up {
-                self.up_body = m;
-                self.initialised = true;
-            }
-            return 0.0;
-        }
-        let mut w = [
-            fsub(gyro[0], self.bias_rad_s[0]),
-            fsub(gyro[1], self.bias_rad_s[1]),
-            fsub(gyro[2], self.bias_rad_s[2]),
-        ];
-        let yaw_rate = dot32(self.up_body, w);
-        if let Some(m) = measured_up {
-            // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
-            let e = cross(m, self.up_body);
-            for a in 0..3 {
-                w[a] = fadd(w[a], fmul(kp, e[a]));
-                self.bias_rad_s[a] = fsub(self.bias_rad_s[a], fmul(fmul(ki, e[a]), dt));
-                self.bias_rad_s[a] = clamp_sym(self.bias_rad_s[a], 0.2);
-            }
-        }
-        let du = cross(self.up_body, w);
-        let u = [
-            fadd(self.up_body[0], fmul(du[0], dt)),
-            fadd(self.up_body[1], fmul(du[1], dt)),
-            fadd(self.up_body[2], fmul(du[2], dt)),
-        ];
-        // |u| stays within ~1e-4 of one per step, so one Newton step renormalises it.
-        let k = fsub(1.5, fmul(0.5, dot32(u, u)));
-        let u = [fmul(u[0], k), fmul(u[1], k), fmul(u[2], k)];
-        if finite(u[0]) && finite(u[1]) && finite(u[2]) && gt(u[2], -2.0) {
-            self.up_body = u;
-            // A persistent body-frame tilt is accelerometer bias (m/s² per unit of tilt: g).
-            let kb = fmul(fmul(gains.accel_bias_gain_per_s, G_M_S2), dt);
-            for a in 0..2 {
-                let b = fadd(self.accel_bias_m_s2[a], fmul(kb, u[a]));
-                self.accel_bias_m_s2[a] = clamp_sym(b, 2.0);
-            }
-        }
-        yaw_rate
+        let r = self.propagate(gyro, accel, dt);
+        self.correct(kin_accel, gains);
+        r
     }
 
     /// The tilt-only rotation body → level frame, quaternion `[w, x, y, z]` with zero yaw twist:
@@ -162,7 +256,7 @@ impl TiltFilter {
     }
 }
 
-/// Gains of [`TiltFilter::update`].
+/// Gains of [`TiltFilter::correct`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TiltGains {
     /// Proportional gain, rad/s per unit error.
@@ -171,23 +265,6 @@ pub struct TiltGains {
     pub ki: f32,
     /// Accelerometer-bias integral gain, 1/s (0: no bias estimate).
     pub accel_bias_gain_per_s: f32,
-    /// The accelerometer gate as bounds on `|f|²`, (m/s²)² (computed once, not per sample).
-    gate_f2: (f32, f32),
-}
-
-impl TiltGains {
-    /// Gains; samples whose specific-force norm differs from g by more than `accel_gate_m_s2`
-    /// do not correct.
-    pub fn new(kp: f32, ki: f32, accel_bias_gain_per_s: f32, accel_gate_m_s2: f32) -> Self {
-        let lo = (G_M_S2 - accel_gate_m_s2).max(0.0);
-        let hi = G_M_S2 + accel_gate_m_s2;
-        TiltGains {
-            kp,
-            ki,
-            accel_bias_gain_per_s,
-            gate_f2: (lo * lo, hi * hi),
-        }
-    }
 }
 
 /// The shortest rotation (body → level) taking the body-frame up vector `u` onto `+z`.

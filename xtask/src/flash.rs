@@ -3,7 +3,7 @@
 //! `mcu-bench` subcommand uses for flash and RAM figures.
 
 use crate::test::Step;
-use crate::util::{capture, firmware_cargo, on_path, root, run as sh};
+use crate::util::{capture, firmware_cargo, on_path, run as sh};
 use anyhow::{Context, Result, bail, ensure};
 use object::read::elf::{ElfFile32, FileHeader, ProgramHeader};
 use std::path::{Path, PathBuf};

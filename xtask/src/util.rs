@@ -85,6 +85,9 @@ mod tests {
             .and_then(|(_, v)| v)
             .map(PathBuf::from);
         assert_eq!(dir, Some(firmware_target_dir()));
-        assert_eq!(cmd.get_current_dir(), Some(root().join("firmware").as_path()));
+        assert_eq!(
+            cmd.get_current_dir(),
+            Some(root().join("firmware").as_path())
+        );
     }
 }

@@ -449,6 +449,26 @@ fn check_dir() -> PathBuf {
     firmware_target_dir().join("xtask-checks")
 }
 
+/// Where the CI steps write the checked hex of `mode`.
+fn check_hex(mode: FirmwareMode) -> PathBuf {
+    check_dir().join(format!("{}.hex", mode.image_name()))
+}
+
+/// The checked hex of `mode` (built if needed: cargo does nothing when the image is up to date)
+/// in the checks folder, read by `teensy_loader_cli`, which must report the image's size.
+fn loader_reads_checked_hex(mode: FirmwareMode) -> Result<()> {
+    let path = check_hex(mode);
+    let image = write_checked_hex(&path, mode)?;
+    let text = loader_reads(&path)?;
+    eprintln!("{}", text.trim_end());
+    let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
+    ensure!(
+        text.contains(&expect),
+        "teensy_loader_cli did not print `{expect}`; it said: {text}"
+    );
+    Ok(())
+}
+
 /// Checks this subcommand contributes to `cargo xtask test`.
 pub fn test_steps() -> Vec<Step> {
     vec![
@@ -462,7 +482,7 @@ pub fn test_steps() -> Vec<Step> {
             ]))
         }),
         Step::new("firmware release build + image checks", |_| {
-            let path = check_dir().join("inlock-firmware.hex");
+            let path = check_hex(FirmwareMode::Paper);
             let image = write_checked_hex(&path, FirmwareMode::Paper)?;
             // The handler check must notice a vector that does not point at its handler.
             let elf = std::fs::read(firmware_elf())?;
@@ -502,19 +522,10 @@ pub fn test_steps() -> Vec<Step> {
             Ok(())
         }),
         Step::external("teensy_loader_cli reads the hex", |_| {
-            let path = check_dir().join("inlock-firmware.hex");
-            let image = write_checked_hex(&path, FirmwareMode::Paper)?;
-            let text = loader_reads(&path)?;
-            eprintln!("{}", text.trim_end());
-            let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
-            ensure!(
-                text.contains(&expect),
-                "teensy_loader_cli did not print `{expect}`; it said: {text}"
-            );
-            Ok(())
+            loader_reads_checked_hex(FirmwareMode::Paper)
         }),
         Step::external("teensy_loader_cli rejects a corrupted hex", |_| {
-            let good = check_dir().join("inlock-firmware.hex");
+            let good = check_hex(FirmwareMode::Paper);
             let text = std::fs::read_to_string(&good)
                 .with_context(|| format!("{} (run the build step first)", good.display()))?;
             // Change one data digit in the middle without fixing the record's checksum.
@@ -567,7 +578,7 @@ pub fn test_steps() -> Vec<Step> {
         Step::new(
             "firmware release build, feature full + image checks",
             |_| {
-                let path = check_dir().join("inlock-firmware-full.hex");
+                let path = check_hex(FirmwareMode::Full);
                 let image = write_checked_hex(&path, FirmwareMode::Full)?;
                 let elf = std::fs::read(firmware_elf().with_file_name("inlock-firmware-full"))?;
                 check_handlers(&elf, &image)?;
@@ -575,16 +586,7 @@ pub fn test_steps() -> Vec<Step> {
             },
         ),
         Step::external("teensy_loader_cli reads the full-mode hex", |_| {
-            let path = check_dir().join("inlock-firmware-full.hex");
-            let image = write_checked_hex(&path, FirmwareMode::Full)?;
-            let text = loader_reads(&path)?;
-            eprintln!("{}", text.trim_end());
-            let expect = format!("Read \"{}\": {} bytes", path.display(), image.flash_bytes());
-            ensure!(
-                text.contains(&expect),
-                "teensy_loader_cli did not print `{expect}`; it said: {text}"
-            );
-            Ok(())
+            loader_reads_checked_hex(FirmwareMode::Full)
         }),
     ]
 }

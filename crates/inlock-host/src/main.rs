@@ -213,13 +213,7 @@ fn set_config_cmd(
         timeout_s.is_finite() && timeout_s > 0.0,
         "--timeout must be a positive number of seconds"
     );
-    let path = if port == "auto" {
-        serial::auto_port()
-            .map_err(anyhow::Error::msg)
-            .context("--port auto")?
-    } else {
-        PathBuf::from(port)
-    };
+    let path = port_path(port)?;
     let mut tty = serial::open(&path, baud, Duration::from_millis(100))
         .with_context(|| format!("opening {}", path.display()))?;
     let answer = setconfig::send(&mut tty, &cfg, Duration::from_secs_f64(timeout_s))
@@ -236,6 +230,17 @@ fn set_config_cmd(
             Ok(())
         }
         Answer::Rejected(text) => anyhow::bail!("the device refused the configuration: {text}"),
+    }
+}
+
+/// The serial port `--port` names: a path, or `auto` for [`serial::auto_port`].
+fn port_path(port: &str) -> Result<PathBuf> {
+    if port == "auto" {
+        serial::auto_port()
+            .map_err(anyhow::Error::msg)
+            .context("--port auto")
+    } else {
+        Ok(PathBuf::from(port))
     }
 }
 
@@ -263,13 +268,7 @@ fn record_cmd(
     config: Option<PathBuf>,
     calibration: Option<PathBuf>,
 ) -> Result<()> {
-    let path = if port == "auto" {
-        serial::auto_port()
-            .map_err(anyhow::Error::msg)
-            .context("--port auto")?
-    } else {
-        PathBuf::from(port)
-    };
+    let path = port_path(port)?;
     let mut link = SerialLink {
         path: path.clone(),
         baud,
@@ -609,4 +608,17 @@ fn attitude_cmd(
         s.rejected_steps
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_port_path_other_than_auto_is_taken_as_is() {
+        assert_eq!(
+            port_path("/dev/ttyACM7").unwrap(),
+            PathBuf::from("/dev/ttyACM7")
+        );
+    }
 }

@@ -1061,9 +1061,9 @@ mod set_config {
 
     #[test]
     fn a_full_mode_set_config_fits_the_uart_receive_ring() {
-        // firmware/teensy/src/uart.rs RX_RING: the interrupt fills it while the main loop is in
-        // a step (up to ~179 ms in full mode), so a whole SetConfig must fit (327 B now).
-        const RX_RING: usize = 512;
+        // The UART receive ring: the interrupt fills it while the main loop is in a step (up to
+        // ~179 ms in full mode), so a whole SetConfig must fit (327 B now).
+        use crate::link::RX_RING;
         let mut full = Config::paper_default();
         full.mode = Mode::Full;
         let n = frame_of(&postcard_of(&full)).len();

@@ -8,6 +8,12 @@ use inlock_wire::{
     HOST_MAX_FRAME_LEN, HostMsg,
 };
 
+/// Receive ring of the UART (firmware/teensy/src/uart.rs), bytes: host frames wait there while
+/// the main loop is in an estimator step, so a whole SetConfig must fit (tested in app.rs; the
+/// full-mode one is 327 B; the protocol's largest possible host frame, `HOST_MAX_FRAME_LEN`, is
+/// 533 B).
+pub const RX_RING: usize = 512;
+
 /// Frames out: sequence numbers and counters.
 #[derive(Debug)]
 pub struct Link<S> {

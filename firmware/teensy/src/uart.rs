@@ -11,8 +11,8 @@ use mk20d7_pac as pac;
 
 /// Transmit ring, bytes: ~0.25 s of the telemetry (≈ 8 kB/s), so bursts never drop frames.
 pub const TX_RING: usize = 2048;
-/// Receive ring, bytes: more than the largest host frame.
-pub const RX_RING: usize = 512;
+/// Receive ring, bytes (sized in the logic crate, whose tests check a SetConfig fits).
+pub use inlock_fw_logic::link::RX_RING;
 
 static TX: Ring<TX_RING> = Ring::new();
 static RX: Ring<RX_RING> = Ring::new();

@@ -456,10 +456,9 @@ impl FullEstimator {
         } else {
             0.0
         };
-        let psi_mid = fadd(x[IPSI], fmul(0.5, dpsi));
-        // The frame's only sine: at the midpoint, then a small rotation to the end.
-        let (s, c) = libm::sincosf(psi_mid);
-        self.cs = rotate_cs([c, s], fmul(0.5, dpsi));
+        // No sine: (cos, sin) of the heading turned to the frame's midpoint and to its end.
+        let ([c, s], end) = rotate_cs_twice(self.cs, fmul(0.5, dpsi));
+        self.cs = end;
         let t = self.frame_tilt_r;
         let rate = if imu_seen {
             dpsi / self.imu_dt_accum_s
@@ -890,8 +889,38 @@ fn push_row(
 ///
 /// Products and sums by the inlined IEEE operations (the same bits as the plain expressions).
 fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
+    let (sd, cd) = sin_cos_small(d);
+    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
+    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
+    renormalise_cs(c, s)
+}
+
+/// `(cos, sin)` of `psi + d` and of `psi + 2d` ([`rotate_cs`] twice, with one series and one
+/// renormalisation: the midpoint is used once, for the frame's position step, and is within
+/// ~1e-7 of unit norm).
+///
+/// Kept this way over hours the heading's `(cos, sin)` never meets a sine: each rotation adds a
+/// rounding of ~1e-7 rad, a random walk of ~1e-4 rad over ten hours at 33 Hz (checked over a
+/// million steps in the unit test), against the heading's 6e-3 rad noise.
+fn rotate_cs_twice(cs: [f32; 2], d: f32) -> ([f32; 2], [f32; 2]) {
+    let (sd, cd) = sin_cos_small(d);
+    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
+    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
+    let c2 = fsub(fmul(c, cd), fmul(s, sd));
+    let s2 = fadd(fmul(s, cd), fmul(c, sd));
+    ([c, s], renormalise_cs(c2, s2))
+}
+
+/// `(c, s) (3 - c² - s²) / 2`: one Newton step toward unit norm.
+fn renormalise_cs(c: f32, s: f32) -> [f32; 2] {
+    let k = fsub(1.5, fmul(0.5, fadd(fmul(c, c), fmul(s, s))));
+    [fmul(c, k), fmul(s, k)]
+}
+
+/// `(sin d, cos d)`: a short series for `|d| < 0.1`, `sincosf` beyond.
+fn sin_cos_small(d: f32) -> (f32, f32) {
     // |d| < 0.1 by an integer compare (NaN is not below).
-    let (sd, cd) = if d.to_bits() & 0x7fff_ffff < 0.1f32.to_bits() {
+    if d.to_bits() & 0x7fff_ffff < 0.1f32.to_bits() {
         let d2 = fmul(d, d);
         // Error below d⁷/5040 and d⁶/720: < 2e-9 for |d| < 0.1.
         (
@@ -906,16 +935,41 @@ fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
         )
     } else {
         libm::sincosf(d)
-    };
-    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
-    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
-    let k = fsub(1.5, fmul(0.5, fadd(fmul(c, c), fmul(s, s))));
-    [fmul(c, k), fmul(s, k)]
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{max0, positive, us_to_s};
+    use super::{max0, positive, rotate_cs, rotate_cs_twice, us_to_s};
+
+    /// A million frames of heading kept by rotations alone (two per frame, the prediction's and
+    /// the update's) against the angle summed in f64.
+    #[test]
+    fn heading_kept_by_rotations_does_not_drift() {
+        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let (mut cs, mut psi) = ([1.0f32, 0.0], 0.0f64);
+        let mut worst = 0.0f64;
+        for k in 0..1_000_000 {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            // Turning at up to ±2 rad/s over 30 ms frames (half steps ±0.03 rad), a small
+            // correction after each.
+            let half = ((st & 0xffff) as f32 / 32768.0 - 1.0) * 0.03;
+            let corr = (((st >> 16) & 0xffff) as f32 / 32768.0 - 1.0) * 0.002;
+            let (_, end) = rotate_cs_twice(cs, half);
+            cs = rotate_cs(end, corr);
+            psi += 2.0 * f64::from(half) + f64::from(corr);
+            if k % 1000 == 0 {
+                let e = libm::atan2(f64::from(cs[1]), f64::from(cs[0])) - psi;
+                let e = libm::remainder(e, 2.0 * core::f64::consts::PI).abs();
+                worst = worst.max(e);
+            }
+        }
+        std::println!("worst heading drift over 1e6 frames: {worst:.2e} rad");
+        // Random-walk rounding, ~1e-7 per step: sqrt(2e6) * 1e-7 = 1.4e-4 rad.
+        assert!(worst < 5e-4, "{worst}");
+    }
 
     /// The integer forms against the float expressions they replace, on every special value and
     /// a million random bit patterns.

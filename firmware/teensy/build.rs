@@ -12,6 +12,9 @@
 //! the fitted physical-model table), so the board starts in full mode and the host can switch to
 //! paper mode and back with SetConfig. Refused at build time: a full-mode configuration in the
 //! paper-only build (it would silently run paper mode), and full mode without a `model` table.
+// LED measurement times of this firmware's slot schedule (the one inlock-fw-logic runs):
+// -22.5 ms and -7.5 ms, the middle of each LED's 15 ms slot before the frame's stamp.
+use inlock_wire::schedule::led_time_offsets_s;
 use std::path::{Path, PathBuf};
 
 fn postcard_file<T: serde::Serialize>(value: &T, path: &Path) {
@@ -54,7 +57,7 @@ fn main() {
         .unwrap_or_else(|e| panic!("{}: {e}", cal_path.display()));
     if full && cfg_env.is_none() {
         cfg.mode = inlock_core::Mode::Full;
-        cfg.full.led_time_offset_s = firmware_led_time_offsets();
+        cfg.full.led_time_offset_s = led_time_offsets_s();
     }
     if cfg.mode == inlock_core::Mode::Full {
         assert!(
@@ -74,19 +77,10 @@ fn main() {
                 "cargo:warning={}: full.led_time_offset_s is all zero, but this firmware \
                  time-multiplexes the LEDs (15 ms slots): {:?} s would match it",
                 cfg_path.display(),
-                firmware_led_time_offsets()
+                led_time_offsets_s()
             );
         }
     }
     postcard_file(&cfg, &out.join("config.postcard"));
     postcard_file(&cal, &out.join("calibration.postcard"));
-}
-
-/// LED measurement times relative to the frame time for this firmware's schedule: two 15 ms
-/// slots per frame (inlock-fw-logic `app::SLOT_US`), the frame stamped at the end of the second;
-/// each LED measured at the middle of its slot (-22.5 ms, -7.5 ms).
-fn firmware_led_time_offsets() -> [f32; inlock_core::MAX_LEDS] {
-    const SLOT_US: u64 = 15_000; // inlock_fw_logic::app::SLOT_US
-    const FRAME_END_US: u64 = 2 * SLOT_US;
-    inlock_core::full::config::led_time_offsets(FRAME_END_US, [SLOT_US, FRAME_END_US, 0], 2)
 }

@@ -15,8 +15,9 @@ use crate::reader::{Event, FrameReader};
 /// How the firmware's refusal log lines start.
 pub const REJECTED_PREFIX: &str = "SetConfig rejected";
 
-/// Slot length of the firmware's time multiplexing, µs (`inlock_fw_logic::app::SLOT_US`).
-pub const FIRMWARE_SLOT_US: u64 = 15_000;
+/// Slot length of the firmware's time multiplexing, µs (`inlock_wire::schedule::SLOT_US`, which
+/// the firmware runs).
+pub const FIRMWARE_SLOT_US: u64 = inlock_wire::schedule::SLOT_US;
 
 /// The device's answer.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -60,10 +61,9 @@ pub enum SetConfigError {
 
 /// The LED measurement times of the firmware's schedule (two [`FIRMWARE_SLOT_US`] slots per
 /// frame, stamped at the end of the second): what `full.led_time_offset_s` should be for the
-/// device (-22.5 ms, -7.5 ms).
+/// device (-22.5 ms, -7.5 ms; `inlock_wire::schedule::led_time_offsets_s`).
 pub fn firmware_led_time_offsets() -> [f32; MAX_LEDS] {
-    let end = 2 * FIRMWARE_SLOT_US;
-    inlock_core::full::config::led_time_offsets(end, [FIRMWARE_SLOT_US, end, 0], 2)
+    inlock_wire::schedule::led_time_offsets_s()
 }
 
 /// `cfg` for the device: a full-mode configuration whose LED time offsets are all zero (the

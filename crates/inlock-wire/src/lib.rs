@@ -24,6 +24,7 @@ pub mod cobs;
 pub mod convert;
 pub mod frame;
 pub mod message;
+pub mod schedule;
 pub mod size;
 
 pub use frame::{

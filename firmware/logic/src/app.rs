@@ -22,8 +22,9 @@ use inlock_wire::{
     PROTOCOL_VERSION, Status,
 };
 
-/// One LED slot, µs (MODEL.md §2: each LED emits alternately for 15 ms).
-pub const SLOT_US: u64 = 15_000;
+/// One LED slot, µs (MODEL.md §2: each LED emits alternately for 15 ms): the schedule the host
+/// configures full mode for, `inlock_wire::schedule`.
+pub const SLOT_US: u64 = inlock_wire::schedule::SLOT_US;
 /// ADC sampling rate of each channel, Hz (60 samples per slot).
 pub const SAMPLE_RATE_HZ: u32 = 4_000;
 /// IMU period, µs (BNO055 raw data at 100 Hz).
@@ -1096,8 +1097,7 @@ mod set_config {
     fn full_config(cfg: &Config) -> Config {
         let mut full = cfg.clone();
         full.mode = Mode::Full;
-        full.full.led_time_offset_s =
-            inlock_core::full::config::led_time_offsets(30_000, [15_000, 30_000, 0], 2);
+        full.full.led_time_offset_s = inlock_wire::schedule::led_time_offsets_s();
         full
     }
 

@@ -400,16 +400,17 @@ impl FixedP {
     }
 
     /// Scales row and column `i` up by `2^k` (`f[i]` down by `k`) so that `q[i][i]` is back in
-    /// `[2^28, 2^30)`; `false` (nothing changed) if an entry would not fit.
-    fn renormalise(&mut self, i: usize) -> bool {
+    /// `[2^28, 2^30)`: returns `k` (0 when it already was), `None` (nothing changed) if an entry
+    /// would not fit.
+    fn renormalise(&mut self, i: usize) -> Option<i32> {
         let d = self.q[i][i];
         let k = (d.leading_zeros() as i32 - 2) / 2;
         if k <= 0 {
-            return true;
+            return Some(0);
         }
         for j in 0..N {
             if j != i && self.q[i][j].unsigned_abs() >> (30 - k) != 0 {
-                return false;
+                return None;
             }
         }
         for j in 0..N {
@@ -421,15 +422,20 @@ impl FixedP {
         }
         self.q[i][i] = d << (2 * k);
         self.f[i] -= k;
-        true
+        Some(k)
     }
 }
 
-/// A sequence of scalar updates ([`Block::update_ln`]) with the covariance held in block
-/// floating point from the first to the last: loaded from `P` when the block is opened
-/// ([`Ekf::block`]) and written back (the rows the updates changed) when it is dropped, so a
-/// frame's updates convert `P` once instead of once per update. The state stays in f32 and
-/// is current after every update ([`Block::x`]); [`Block::covariance`] gives the current `P`.
+/// A sequence of scalar updates ([`Block::update_ln`], [`Block::update_ln_residual`]) with the
+/// covariance held in block floating point from the first to the last: loaded from `P` when the
+/// block is opened ([`Ekf::block`]) and written back (the rows the updates changed) when it is
+/// dropped, so a frame's updates convert `P` once instead of once per update. The state's change
+/// is held the same way, as integers on the covariance's powers of two (`dx_i = d_i 2^(f_i + KX)`,
+/// about 2^-26 of the state's standard deviation per unit), and added to the f32 state once, when
+/// the block is dropped: the updates add integers instead of rounding nine f32 sums each, and the
+/// innovation of a row at the current state is one integer dot product
+/// ([`Block::update_ln_residual`]). [`Block::x`] and [`Block::covariance`] give the current state
+/// and `P`.
 #[derive(Debug)]
 pub struct Block<'a> {
     ekf: &'a mut Ekf,
@@ -438,12 +444,27 @@ pub struct Block<'a> {
     fixed: bool,
     /// Rows the updates changed since the block form was loaded.
     touched: [bool; N],
+    /// The state when the block was opened (the updates' innovations are taken from it).
+    x_open: [f32; N],
+    /// The state change since the block form was loaded, units `2^(f_i + KX)`.
+    d: [i64; N],
+    /// A fallback to the f32 update wrote the state since the block was opened.
+    rebased: bool,
 }
+
+/// The state change's unit relative to the covariance's power of two: `2^(f_i + KX)` is
+/// `2^-25..2^-27` of the state's standard deviation (`P_ii = q_ii 2^(2 f_i - 156)`,
+/// `q_ii` in `[2^26, 2^30)`).
+const KX: i32 = -90;
+/// Largest state change the block form holds, units: beyond (2^36 units, ~2^10 standard
+/// deviations) the f32 update takes over; it keeps the integer dot products below 2^63.
+const D_LIMIT: u64 = 1 << 36;
 
 impl Ekf {
     /// Opens a block of updates (see [`Block`]); inlined so the block is built in place.
     #[inline(always)]
     pub fn block(&mut self) -> Block<'_> {
+        let x_open = self.x;
         let mut b = Block {
             ekf: self,
             fp: FixedP {
@@ -452,16 +473,42 @@ impl Ekf {
             },
             fixed: false,
             touched: [false; N],
+            x_open,
+            d: [0; N],
+            rebased: false,
         };
         b.fixed = b.fp.load(&b.ekf.P);
         b
     }
 }
 
+/// How a block update gets its innovation.
+#[derive(Debug, Clone, Copy)]
+enum Innovation {
+    /// Given.
+    Given(f32),
+    /// `r - h (x - x_open)`: the row's residual at the block's opening state, moved to the
+    /// current state (the row includes the common gain's 1 and the offset's `h_off`).
+    Residual(f32),
+}
+
 impl Block<'_> {
     /// The current state.
-    pub fn x(&self) -> &[f32; N] {
-        &self.ekf.x
+    pub fn x(&self) -> [f32; N] {
+        let mut x = self.ekf.x;
+        if self.fixed {
+            self.add_change(&mut x);
+        }
+        x
+    }
+
+    /// `x += d 2^(f + KX)` where `d` is not zero.
+    fn add_change(&self, x: &mut [f32; N]) {
+        for i in 0..N {
+            if self.d[i] != 0 {
+                x[i] = fadd(x[i], i64_scaled(self.d[i], self.fp.f[i] + KX));
+            }
+        }
     }
 
     /// The current covariance (f32, as it will be written back).
@@ -476,8 +523,12 @@ impl Block<'_> {
     fn flush(&mut self) {
         if self.fixed {
             self.fp.store(&self.touched, &mut self.ekf.P);
+            let mut x = self.ekf.x;
+            self.add_change(&mut x);
+            self.ekf.x = x;
         }
         self.touched = [false; N];
+        self.d = [0; N];
     }
 
     /// [`Ekf::update_ln`] within the block.
@@ -490,12 +541,64 @@ impl Block<'_> {
         r: f32,
         gate: f32,
     ) -> Update {
+        self.update(Innovation::Given(nu), h, i_off, h_off, r, gate)
+            .0
+    }
+
+    /// [`Ekf::update_ln`] within the block with the innovation taken at the current state:
+    /// `nu = res - h (x - x_open)` for the row's residual `res` at the state the block was
+    /// opened with (`h` over x, y, z, yaw, 1 for the common gain, `h_off` for the offset state
+    /// `i_off`; the yaw change unwrapped). Returns the outcome and `nu`.
+    pub fn update_ln_residual(
+        &mut self,
+        res: f32,
+        h: &[f32; 4],
+        i_off: usize,
+        h_off: f32,
+        r: f32,
+        gate: f32,
+    ) -> (Update, f32) {
+        self.update(Innovation::Residual(res), h, i_off, h_off, r, gate)
+    }
+
+    /// `res - h (x - x_open)` in f32 (the fallback's innovation).
+    fn residual_f32(&self, res: f32, h: &[f32; 4], i_off: usize, h_off: f32) -> f32 {
+        let (x, x0) = (self.x(), &self.x_open);
+        let i_off = i_off.min(N - 1);
+        let dx = |i: usize| fsub(x[i], x0[i]);
+        let hdx = fadd(
+            fadd(
+                fadd(fmul(h[0], dx(IX)), fmul(h[1], dx(IY))),
+                fmul(h[2], dx(IZ)),
+            ),
+            fmul(h[3], super::solve::wrap(dx(IPSI))),
+        );
+        let hdx = fadd(fadd(hdx, dx(IC)), fmul(h_off, dx(i_off)));
+        fsub(res, hdx)
+    }
+
+    fn update(
+        &mut self,
+        innov: Innovation,
+        h: &[f32; 4],
+        i_off: usize,
+        h_off: f32,
+        r: f32,
+        gate: f32,
+    ) -> (Update, f32) {
         if self.fixed {
+            // The integer innovation needs the change since the opening in `d` alone.
+            let innov = match innov {
+                Innovation::Residual(res) if self.rebased => {
+                    Innovation::Given(self.residual_f32(res, h, i_off, h_off))
+                }
+                other => other,
+            };
             let u = fixed_update(
-                &mut self.ekf.x,
+                &mut self.d,
                 &mut self.fp,
                 &mut self.touched,
-                nu,
+                innov,
                 h,
                 i_off,
                 h_off,
@@ -507,11 +610,22 @@ impl Block<'_> {
             }
             // The block form cannot take this update: f32 for it, then reload.
             self.flush();
+            let nu = self.nu_f32(innov, h, i_off, h_off);
             let u = self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate);
+            self.rebased = true;
             self.fixed = self.fp.load(&self.ekf.P);
-            return u;
+            return (u, nu);
         }
-        self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate)
+        let nu = self.nu_f32(innov, h, i_off, h_off);
+        self.rebased = true;
+        (self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate), nu)
+    }
+
+    fn nu_f32(&self, innov: Innovation, h: &[f32; 4], i_off: usize, h_off: f32) -> f32 {
+        match innov {
+            Innovation::Given(nu) => nu,
+            Innovation::Residual(res) => self.residual_f32(res, h, i_off, h_off),
+        }
     }
 }
 
@@ -521,8 +635,8 @@ impl Drop for Block<'_> {
     }
 }
 
-/// One update in block floating point, or `None` (nothing changed) when the block form cannot
-/// take the Jacobian.
+/// One update in block floating point with its innovation, or `None` (nothing changed) when
+/// the block form cannot take the Jacobian or the state change.
 ///
 /// With `y = P hᵀ`: `y_i = 2^(f_i - 156) Σ_j q_ij z_j` for `z_j = h_j 2^(f_j)`, the `z_j`
 /// as integers `Y_j` on one power of two `2^(T - 150)`, so `y_i = acc_i 2^(f_i + T - 306)`
@@ -531,20 +645,28 @@ impl Drop for Block<'_> {
 /// `q_ij -= A_i A_j c`, `c = 2^(2T + 2 sa - 456) / S`, as `(B_i A_j) >> 30` with
 /// `B_i = A_i c 2^30` (below `2^31`: `A_i² c <= q_ii < 2^30` by Cauchy–Schwarz, and the
 /// largest `A_i` is at least `2^29`; checked).
+///
+/// The state change `dx_i = d_i 2^(f_i + KX)`: the update adds `y_i a` (`a = nu / S`) to `d_i`
+/// as `A_i m_a 2^(T + sa + e_a - 456 - KX)` (`a = m_a 2^(e_a - 150)`), one rounding, and
+/// `h dx = 2^(T - 150 + KX) Σ_k Y_k d_k` for a residual innovation (`h_k 2^(f_k) = Y_k 2^(T - 150)`).
 #[allow(clippy::too_many_arguments)]
 fn fixed_update(
-    x: &mut [f32; N],
+    dx: &mut [i64; N],
     fp: &mut FixedP,
     touched: &mut [bool; N],
-    nu: f32,
+    innov: Innovation,
     h: &[f32; 4],
     i_off: usize,
     h_off: f32,
     r: f32,
     gate: f32,
-) -> Option<Update> {
+) -> Option<(Update, f32)> {
     use crate::quat::{gt, gt_finite};
     if !(IC < i_off && i_off < N) {
+        return None;
+    }
+    // |d| below the limit keeps every sum of products below 2^63.
+    if dx.iter().fold(0u64, |m, v| m | v.unsigned_abs()) >= D_LIMIT {
         return None;
     }
     // The row's non-zeros: x, y, z, yaw, the common gain (1) and the channel's offset.
@@ -592,6 +714,17 @@ fn fixed_update(
     } else {
         tmax = 0;
     }
+    let nu = match innov {
+        Innovation::Given(nu) => nu,
+        Innovation::Residual(res) => {
+            // |Y| < 2^24, |d| < 2^36, six terms.
+            let mut hd = 0i64;
+            for k in 0..6 {
+                hd += i64::from(y[k]) * dx[idx[k]];
+            }
+            fsub(res, i64_scaled(hd, tmax - 150 + KX))
+        }
+    };
     let q = &fp.q;
     // acc_i = Σ_k q[i][idx_k] Y_k: |q| < 2^31, |Y| < 2^24, six terms.
     // (Built in place: a zeroed array filled afterwards costs a memset per update.)
@@ -624,11 +757,11 @@ fn fixed_update(
     }
     let s = fadd(i64_scaled(shs, 2 * tmax + sa - 456), r);
     if !gt_finite(s, 0.0) {
-        return Some(Update::Degenerate);
+        return Some((Update::Degenerate, nu));
     }
     let inv_s = 1.0 / s;
     if gt(fmul(fmul(nu, nu), inv_s), gate) {
-        return Some(Update::Gated);
+        return Some((Update::Gated, nu));
     }
     // B_i = A_i · inv_s · 2^(2T + 2 sa - 426), from the significand of inv_s.
     let cb = inv_s.to_bits();
@@ -649,26 +782,32 @@ fn fixed_update(
         }
         *o = v as i32;
     }
-    // Nothing can fail from here on.
     let a = fmul(nu, inv_s);
-    let f = fp.f;
     let ab = a.to_bits();
     let ea = ((ab >> 23) & 0xff) as i32;
-    if ea != 0 && ea != 0xff {
-        // x_i += y_i a with one rounding: A_i times the significand of a, exactly, in 64 bits.
+    // A non-finite gain (a NaN innovation) is the f32 update's to propagate.
+    if ea == 0xff {
+        return None;
+    }
+    // d_i += A_i m_a 2^sx (|A_i m_a| < 2^54): up to 8 bits of left shift fit.
+    let sx = tmax + sa + ea - 456 - KX;
+    if sx > 8 {
+        return None;
+    }
+    // Nothing can fail from here on.
+    if ea != 0 {
         let ma = i64::from((ab & 0x7f_ffff) | 0x80_0000);
         let ma = if ab >> 31 != 0 { -ma } else { ma };
         for i in 0..N {
             if a_fix[i] != 0 {
-                let dx = i64_scaled(i64::from(a_fix[i]) * ma, f[i] + tmax - 456 + sa + ea);
-                x[i] = fadd(x[i], dx);
-            }
-        }
-    } else {
-        for i in 0..N {
-            if a_fix[i] != 0 {
-                let y_i = i32_scaled(a_fix[i], f[i] + tmax - 306 + sa);
-                x[i] = fadd(x[i], fmul(y_i, a));
+                let p = i64::from(a_fix[i]) * ma;
+                dx[i] += if sx >= 0 {
+                    p << sx
+                } else if sx > -63 {
+                    (p + (1i64 << (-sx - 1))) >> -sx
+                } else {
+                    0
+                };
             }
         }
     }
@@ -692,13 +831,23 @@ fn fixed_update(
         }
     }
     for i in 0..N {
-        if a_fix[i] != 0 && fp.q[i][i] < 1 << 26 && !fp.renormalise(i) {
-            // Only a covariance far from positive definite gets here: the row keeps its scale
-            // (fewer bits; the bounds above are checked on every update).
-            return Some(Update::Used);
+        if a_fix[i] != 0 && fp.q[i][i] < 1 << 26 {
+            // The state change's unit follows f_i: scaling the row up by 2^k scales d_i too.
+            let k = if dx[i].unsigned_abs() < D_LIMIT {
+                fp.renormalise(i)
+            } else {
+                None
+            };
+            match k {
+                Some(k) => dx[i] <<= k,
+                // Only a covariance far from positive definite (or a state change beyond the
+                // limit) gets here: the row keeps its scale (fewer bits; the bounds above are
+                // checked on every update).
+                None => return Some((Update::Used, nu)),
+            }
         }
     }
-    Some(Update::Used)
+    Some((Update::Used, nu))
 }
 
 #[cfg(test)]
@@ -823,11 +972,34 @@ mod tests {
                     rng.next() * 0.3,
                 ];
                 let h_off = if case % 5 != 0 { 2.0 + rng.next() } else { 0.0 };
-                let nu = rng.next() * 0.05;
-                let ua = blk.update_ln(nu, &h, IO + k % 3, h_off, 1e-4, 1e9);
-                let ub = b.update_ln_f32(nu, &h, IO + k % 3, h_off, 1e-4, 1e9);
+                let i_off = IO + k % 3;
+                let res = rng.next() * 0.05;
+                // Odd rows give the innovation, even rows the residual at the opening state
+                // (the estimator's form), taken to the block's current state: checked against
+                // the same in f64.
+                let (ua, ub) = if k % 2 == 1 {
+                    let ua = blk.update_ln(res, &h, i_off, h_off, 1e-4, 1e9);
+                    (ua, b.update_ln_f32(res, &h, i_off, h_off, 1e-4, 1e9))
+                } else {
+                    let xa = blk.x();
+                    let row = [h[0], h[1], h[2], h[3], 1.0, h_off];
+                    let idx = [IX, IY, IZ, IPSI, IC, i_off];
+                    let terms = idx.map(|i| f64::from(xa[i]) - f64::from(x[i]));
+                    let hdx: f64 = (0..6).map(|k| f64::from(row[k]) * terms[k]).sum();
+                    let size: f64 = (0..6).map(|k| (f64::from(row[k]) * terms[k]).abs()).sum();
+                    let (ua, nu_a) = blk.update_ln_residual(res, &h, i_off, h_off, 1e-4, 1e9);
+                    // The integer dot product: each term's h to 2^-24 of the largest one's
+                    // (aligned), its state change to 2^-25 of a standard deviation (and the
+                    // block state's own f32 rounding, 2^-24 of |x|, in the reference).
+                    let xround: f64 = (0..6)
+                        .map(|k| (f64::from(row[k]) * f64::from(xa[idx[k]])).abs() * 6e-8)
+                        .sum();
+                    let tol = 4e-7 * size + xround + 1e-7 * f64::from(res).abs() + 1e-12;
+                    let e = (f64::from(nu_a) - (f64::from(res) - hdx)).abs();
+                    assert!(e <= tol, "{case}/{k}: nu {nu_a:e}, error {e:e} > {tol:e}");
+                    (ua, b.update_ln_f32(nu_a, &h, i_off, h_off, 1e-4, 1e9))
+                };
                 assert_eq!(ua, ub);
-                assert_eq!(blk.x(), &blk.ekf.x);
                 // The state is current within the block: the f32 path's state to the rounding
                 // of the gains, which the earlier updates' covariance round-off (~1e-6
                 // relative) also moves: 1e-4 of the steps so far (a wrong power of two in the

@@ -589,36 +589,20 @@ impl FullEstimator {
                         continue;
                     };
                     let h = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
-                    let x = blk.x();
-                    let dx = [
-                        fsub(x[IX], x0[IX]),
-                        fsub(x[IY], x0[IY]),
-                        fsub(x[IZ], x0[IZ]),
-                        wrap(fsub(x[IPSI], x0[IPSI])),
-                    ];
                     // The common log gain enters with unit weight: its current value, not a change.
                     // ln(v - o) moves by -(o - o0) / V when the offset estimate moves from o0, with V
                     // the *predicted* amplitude v·e^-(r0 - c) ≈ v (1 - (r0 - c)): with the measured v
                     // the slope would correlate with the noise, and that correlation drags the
                     // three offsets together by millivolts over a minute (2 cm of height at 3 m).
                     let r0 = cj.residual(m.v[j][i]);
+                    // The row's residual at the frame's prior; the block moves it to the current
+                    // state (the earlier rows' changes) by an integer dot product.
+                    let res = fsub(r0, x0[IC]);
                     let h_off = if learn_offsets {
                         fsub(fadd(1.0, r0), x0[IC]) / m.v[j][i]
                     } else {
                         0.0
                     };
-                    // The plain expression's operations in its order, by the inlined IEEE ones.
-                    let hdx = fadd(
-                        fadd(
-                            fadd(fmul(h[0], dx[0]), fmul(h[1], dx[1])),
-                            fmul(h[2], dx[2]),
-                        ),
-                        fmul(h[3], dx[3]),
-                    );
-                    let nu = fsub(
-                        fsub(fsub(r0, x[IC]), hdx),
-                        fmul(h_off, fsub(x[IO + j], x0[IO + j])),
-                    );
                     // Only for the report (host side): the prior's and the sequential S.
                     let sv = p0.as_ref().map(|p0| {
                         (
@@ -626,7 +610,8 @@ impl FullEstimator {
                             innovation_var(&blk.covariance(), &h, IO + j, h_off, var),
                         )
                     });
-                    let outcome = blk.update_ln(nu, &h, IO + j, h_off, var, self.cfg.gate_nis);
+                    let (outcome, nu) =
+                        blk.update_ln_residual(res, &h, IO + j, h_off, var, self.cfg.gate_nis);
                     let status = match outcome {
                         Update::Used => {
                             used += 1;
@@ -648,7 +633,7 @@ impl FullEstimator {
                         } else {
                             nu * nu / s_seq
                         };
-                        push_row(r, kind, j, r0 - x0[IC], s_prior, nis, status);
+                        push_row(r, kind, j, res, s_prior, nis, status);
                     }
                 }
             }

@@ -12,8 +12,8 @@ use inlock_wire::{DeviceMsg, Frame, HOST_MAX_FRAME_LEN, HostMsg, SET_CONFIG_MAX,
 
 use crate::reader::{Event, FrameReader};
 
-/// How the firmware's refusal log lines start.
-pub const REJECTED_PREFIX: &str = "SetConfig rejected";
+/// How the firmware's refusal log lines start (the wire crate's, which the firmware writes).
+pub const REJECTED_PREFIX: &str = inlock_wire::SET_CONFIG_REJECTED;
 
 /// Slot length of the firmware's time multiplexing, µs (`inlock_wire::schedule::SLOT_US`, which
 /// the firmware runs).

@@ -19,7 +19,7 @@ use core::fmt::Write;
 use inlock_core::Health;
 use inlock_wire::{
     DeviceMsg, EstimateMsg, Hello, HostMsg, Imu, LOG_TEXT_MAX, Log, LogLevel, Optical,
-    PROTOCOL_VERSION, Status,
+    PROTOCOL_VERSION, SET_CONFIG_REJECTED, Status,
 };
 
 /// One LED slot, µs (MODEL.md §2: each LED emits alternately for 15 ms): the schedule the host
@@ -220,7 +220,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                             self.log(
                                 now_us,
                                 LogLevel::Warn,
-                                format_args!("SetConfig rejected: {why}"),
+                                format_args!("{SET_CONFIG_REJECTED}: {why}"),
                             );
                         }
                     }

@@ -243,14 +243,11 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                         f.slot_end_us,
                     )));
                 }
-                let t0 = if LONG_STEPS {
+                if LONG_STEPS {
                     // Each step gets the watchdog's whole timeout, however many are queued.
                     board.feed_watchdog();
-                    board.now_us()
-                } else {
-                    0
-                };
-                let (mut est, t1) = timed(board, &mut self.steps, || {
+                }
+                let (mut est, t0, t1) = timed(board, &mut self.steps, || {
                     self.filter.push_optical(&f.frame)
                 });
                 // A frame processed more than a slot after it closed held up the next one.
@@ -344,13 +341,17 @@ impl<F: Filter, S: ByteSink> App<F, S> {
 }
 
 /// Runs one estimator step, records its duration (µs, saturated to `u32`) in `steps`, and returns
-/// its result with the time it ended.
-fn timed<R>(board: &mut impl Board, steps: &mut StepStats, step: impl FnOnce() -> R) -> (R, u64) {
+/// its result with the times it started and ended.
+fn timed<R>(
+    board: &mut impl Board,
+    steps: &mut StepStats,
+    step: impl FnOnce() -> R,
+) -> (R, u64, u64) {
     let t0 = board.now_us();
     let r = step();
     let t1 = board.now_us();
     steps.record(t1.saturating_sub(t0).min(u64::from(u32::MAX)) as u32);
-    (r, t1)
+    (r, t0, t1)
 }
 
 #[cfg(test)]

@@ -428,19 +428,37 @@ mod tests {
         }
         /// Advances time by `us`, sampling at 4 kHz with LED `t/15ms % 2` lit at 1 V.
         fn advance(&mut self, us: u64) {
-            let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
-            for _ in 0..us / period {
-                self.t_us += period;
-                let led = ((self.t_us - 1) / SLOT_US % 2) as usize;
-                let mut raw = [50u16; 6];
-                for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
-                    if pin.led == led {
-                        raw[ch] = 1241 + 100 * pin.pd as u16; // ≈ 1.0, 1.08, 1.16 V
-                    }
+            // ≈ 1.0, 1.08, 1.16 V on photodiodes 0, 1, 2 while their LED is lit.
+            let on = core::array::from_fn(|ch| 1241 + 100 * crate::pins::ANALOG[ch].pd as u16);
+            drive_sampler(&mut self.sampler, &mut self.t_us, us, on, 50, |s| {
+                self.slots.push_back(s)
+            });
+        }
+    }
+
+    /// Runs `sampler` for `us` from `*t_us` (advanced) at [`SAMPLE_RATE_HZ`], LED
+    /// `(t - 1) / SLOT_US % 2` lit: channel `ch` reads `on[ch]` while its LED is lit and `off`
+    /// otherwise. Each slot the sampler closes goes to `slot`. (Shared by the simulated boards.)
+    pub(super) fn drive_sampler(
+        sampler: &mut SlotSampler,
+        t_us: &mut u64,
+        us: u64,
+        on: [u16; 6],
+        off: u16,
+        mut slot: impl FnMut(SlotResult),
+    ) {
+        let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
+        for _ in 0..us / period {
+            *t_us += period;
+            let led = ((*t_us - 1) / SLOT_US % 2) as usize;
+            let mut raw = [off; 6];
+            for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
+                if pin.led == led {
+                    raw[ch] = on[ch];
                 }
-                if let Some(s) = self.sampler.on_sample(raw, self.t_us) {
-                    self.slots.push_back(s);
-                }
+            }
+            if let Some(s) = sampler.on_sample(raw, *t_us) {
+                slot(s);
             }
         }
     }
@@ -677,7 +695,7 @@ mod long_steps {
     use std::collections::VecDeque;
     use std::rc::Rc;
 
-    use super::tests::Sink;
+    use super::tests::{Sink, drive_sampler};
 
     /// Queue depth of main.rs's SLOTS.
     const QUEUE: usize = SLOT_QUEUE;
@@ -703,24 +721,14 @@ mod long_steps {
     impl Rt {
         /// Runs the sampler interrupt for `us`.
         fn advance(&mut self, us: u64) {
-            for _ in 0..us / PERIOD_US {
-                self.t_us += PERIOD_US;
-                let led = ((self.t_us - 1) / SLOT_US % 2) as usize;
-                let mut raw = [50u16; 6];
-                for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
-                    if pin.led == led {
-                        raw[ch] = 1241;
-                    }
+            drive_sampler(&mut self.sampler, &mut self.t_us, us, [1241; 6], 50, |s| {
+                self.produced += 1;
+                if self.slots.len() == QUEUE {
+                    self.slots.pop_front();
+                    self.dropped += 1;
                 }
-                if let Some(s) = self.sampler.on_sample(raw, self.t_us) {
-                    self.produced += 1;
-                    if self.slots.len() == QUEUE {
-                        self.slots.pop_front();
-                        self.dropped += 1;
-                    }
-                    self.slots.push_back(s);
-                }
-            }
+                self.slots.push_back(s);
+            });
         }
     }
     type Shared = Rc<RefCell<Rt>>;
@@ -1153,20 +1161,10 @@ mod set_config {
             }
         }
         fn advance(&mut self, us: u64) {
-            let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
-            for _ in 0..us / period {
-                self.t_us += period;
-                let led = ((self.t_us - 1) / SLOT_US % 2) as usize;
-                let mut raw = [0u16; 6];
-                for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
-                    if pin.led == led {
-                        raw[ch] = self.raw_on[ch];
-                    }
-                }
-                if let Some(s) = self.sampler.on_sample(raw, self.t_us) {
-                    self.slots.push_back(s);
-                }
-            }
+            let on = self.raw_on;
+            super::tests::drive_sampler(&mut self.sampler, &mut self.t_us, us, on, 0, |s| {
+                self.slots.push_back(s)
+            });
         }
     }
     #[cfg(feature = "full")]

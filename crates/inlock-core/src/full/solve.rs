@@ -147,36 +147,43 @@ fn cost_and_normal(
     for j in 0..PD_COUNT {
         for i in 0..pre.n_leds {
             let var = m.var[j][i];
-            if var <= 0.0 {
+            if !crate::quat::gt_finite(var, 0.0) {
                 continue;
             }
-            let w = 1.0 / libm::sqrtf(var);
             let Some(cj) = ch[j][i] else {
                 // A used channel that the model says cannot see the LED: heavy penalty.
-                cost += 100.0;
+                cost = fadd(cost, 100.0);
                 n += 1;
                 continue;
             };
-            let res = w * cj.residual(m.v[j][i]);
-            cost += res * res;
+            // Weighted by 1 / var: the residual's square and the normal equations' products
+            // need no square root.
+            let iv = 1.0 / var;
+            let res = cj.residual(m.v[j][i]);
+            let wres = fmul(iv, res);
+            cost = fadd(cost, fmul(wres, res));
             n += 1;
             if want_normal {
-                let row = [
-                    w * cj.d_pos[0],
-                    w * cj.d_pos[1],
-                    w * cj.d_pos[2],
-                    w * cj.d_yaw,
-                ];
+                let row = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
                 for u in 0..4 {
-                    g[u] += row[u] * res;
-                    for v in 0..4 {
-                        a[u][v] += row[u] * row[v];
+                    g[u] = fadd(g[u], fmul(row[u], wres));
+                    let wu = fmul(iv, row[u]);
+                    // The upper triangle; mirrored below.
+                    for v in u..4 {
+                        a[u][v] = fadd(a[u][v], fmul(wu, row[v]));
                     }
                 }
             }
         }
     }
-    if cost.is_finite() {
+    if want_normal {
+        for u in 0..4 {
+            for v in 0..u {
+                a[u][v] = a[v][u];
+            }
+        }
+    }
+    if crate::quat::finite(cost) {
         Some((cost, n))
     } else {
         None
@@ -259,8 +266,8 @@ pub fn solve_from(
     let mut g = [0.0; 4];
     let (mut cost, n) = cost_and_normal(pre, m, &p, tilt, true, &mut a, &mut g)?;
     let mut lambda = 1e-3f32;
-    let mut dummy_a = [[0.0; 4]; 4];
-    let mut dummy_g = [0.0; 4];
+    let mut trial_a = [[0.0; 4]; 4];
+    let mut trial_g = [0.0; 4];
     for _ in 0..iterations {
         let mut aa = a;
         for k in 0..4 {
@@ -280,15 +287,19 @@ pub fn solve_from(
         trial[2] = trial[2].clamp(-8.0, -0.2);
         trial[0] = trial[0].clamp(-10.0, 10.0);
         trial[1] = trial[1].clamp(-10.0, 10.0);
-        match cost_and_normal(pre, m, &trial, tilt, false, &mut dummy_a, &mut dummy_g) {
+        // The trial with its normal equations: kept when accepted (one evaluation per
+        // iteration).
+        match cost_and_normal(pre, m, &trial, tilt, true, &mut trial_a, &mut trial_g) {
             Some((c, _)) if c < cost => {
-                let _ = c;
-                let small = (step[0].abs() + step[1].abs() + step[2].abs() + step[3].abs()) < 1e-6;
+                // Converged: the accepted step gained less than 0.1 % of the cost (the minimum's
+                // own value is the noise's chi², so this is far below its spread).
+                let converged = cost - c <= 1e-3 * cost;
                 p = trial;
                 lambda = (lambda * 0.3).max(1e-7);
-                let (c2, _) = cost_and_normal(pre, m, &p, tilt, true, &mut a, &mut g)?;
-                cost = c2;
-                if small {
+                cost = c;
+                a = trial_a;
+                g = trial_g;
+                if converged {
                     break;
                 }
             }

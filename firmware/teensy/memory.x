@@ -9,6 +9,9 @@ MEMORY
 }
 
 _stack_start = ORIGIN(SRAM_U) + LENGTH(SRAM_U);
+/* The lowest address the stack may reach (src/stack.rs reports its capacity from it; xtask's
+ * STACK_LIMIT_BYTES checks the image's stack bound against the same 32 KiB). */
+_stack_floor = ORIGIN(SRAM_U);
 
 /* Kinetis Flash Configuration Field, 0x400..0x40F (reference manual "Flash configuration
  * field"): backdoor key, FPROT, FSEC, FOPT, FEPROT, FDPROT. The bytes are the static

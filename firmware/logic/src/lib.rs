@@ -17,4 +17,5 @@ pub mod hw;
 pub mod link;
 pub mod pins;
 pub mod ring;
+pub mod stack;
 pub mod time;

@@ -1,10 +1,11 @@
 //! Stack high-water mark on the board (feature `full`: the full estimator's image needs about
 //! 22 KB of stack, a static bound; this measures what a run really used). The free RAM between
 //! the statics (`__sheap`) and the stack pointer is painted at start; [`peak_bytes`] finds the
-//! deepest word written since, and the main loop logs it whenever it grows.
+//! deepest word written since (`inlock_fw_logic::stack`), and the main loop logs it whenever it
+//! grows, against [`capacity`].
 
-/// The paint pattern.
-const PAINT: u32 = 0x5A5A_A5A5;
+use inlock_fw_logic::stack;
+
 /// Bytes below the stack pointer left unpainted when painting (the painting call's own frame).
 const MARGIN: usize = 64;
 
@@ -13,6 +14,9 @@ unsafe extern "C" {
     static __sheap: u32;
     /// Initial stack pointer (memory.x: top of SRAM_U).
     static _stack_start: u32;
+    /// Lowest address the stack may use (memory.x: bottom of SRAM_U; below it an access
+    /// straddling 0x2000_0000 faults).
+    static _stack_floor: u32;
 }
 
 fn bottom() -> usize {
@@ -26,28 +30,20 @@ fn top() -> usize {
 /// Paints `[__sheap, sp - MARGIN)`. Call once, first thing in `main`.
 pub fn paint() {
     let end = cortex_m::register::msp::read() as usize - MARGIN;
-    let mut p = bottom();
-    while p < end {
-        // SAFETY: the words between the end of the statics and below the live stack are unused
-        // (no heap); nothing else reads or writes them.
-        unsafe { (p as *mut u32).write_volatile(PAINT) };
-        p += 4;
-    }
+    // SAFETY: the words between the end of the statics and below the live stack are unused
+    // (no heap); nothing else reads or writes them.
+    unsafe { stack::paint(bottom(), end) };
 }
 
 /// Bytes of stack used at the deepest point since [`paint`] (counted from the top of RAM, so
 /// `main`'s own frame is included).
 pub fn peak_bytes() -> usize {
-    let mut p = bottom();
-    let top = top();
     // SAFETY: reads of the region painted above (and, past its end, of the live stack).
-    while p < top && unsafe { (p as *const u32).read_volatile() } == PAINT {
-        p += 4;
-    }
-    top - p
+    top() - unsafe { stack::lowest_used(bottom(), top()) }
 }
 
-/// Bytes the stack can grow to before it reaches the statics.
+/// Bytes the stack may grow to: down to the bottom of SRAM_U (32 KiB), or to the statics if they
+/// reached into it.
 pub fn capacity() -> usize {
-    top() - bottom()
+    top() - ((&raw const _stack_floor) as usize).max(bottom())
 }

@@ -13,9 +13,19 @@ pub const TEENSY_USB_VID: u16 = 0x16C0;
 pub const TEENSY_USB_PID: u16 = 0x0483;
 /// Longest log text, bytes.
 pub const LOG_TEXT_MAX: usize = 96;
+/// [`SET_CONFIG_REJECTED`] as a literal, for `concat!` into a format string: the firmware writes
+/// `format_args!(concat!(set_config_rejected!(), ": {}"), why)`, one literal piece as before
+/// (a `{SET_CONFIG_REJECTED}` argument would cost the paper image 44 bytes of formatting code).
+#[macro_export]
+macro_rules! set_config_rejected {
+    () => {
+        "SetConfig rejected"
+    };
+}
+
 /// How the [`Log`] text starts with which the device refuses a [`SetConfig`] (followed by ": "
 /// and the reason); the host recognises the refusal by it.
-pub const SET_CONFIG_REJECTED: &str = "SetConfig rejected";
+pub const SET_CONFIG_REJECTED: &str = set_config_rejected!();
 /// Longest configuration carried by [`SetConfig`], bytes (the postcard form of
 /// `inlock_core::Config` with its full-mode section is about 280 bytes; room to grow).
 pub const SET_CONFIG_MAX: usize = 512;

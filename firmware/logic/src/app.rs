@@ -19,7 +19,7 @@ use core::fmt::Write;
 use inlock_core::Health;
 use inlock_wire::{
     DeviceMsg, EstimateMsg, Hello, HostMsg, Imu, LOG_TEXT_MAX, Log, LogLevel, Optical,
-    PROTOCOL_VERSION, SET_CONFIG_REJECTED, Status,
+    PROTOCOL_VERSION, Status, set_config_rejected,
 };
 
 /// One LED slot, µs (MODEL.md §2: each LED emits alternately for 15 ms): the schedule the host
@@ -220,7 +220,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
                             self.log(
                                 now_us,
                                 LogLevel::Warn,
-                                format_args!("{SET_CONFIG_REJECTED}: {why}"),
+                                format_args!(concat!(set_config_rejected!(), ": {}"), why),
                             );
                         }
                     }

@@ -253,6 +253,89 @@ pub fn wrap(a: f32) -> f32 {
     a
 }
 
+/// Levenberg–Marquardt on one frame from one start, resumable: [`Lm::iterate`] runs a number
+/// of iterations and can be called again (the multi-start's rounds).
+#[derive(Debug, Clone, Copy)]
+pub struct Lm {
+    /// Current `(x, y, z, yaw)`.
+    pub p: [f32; 4],
+    /// Its cost (sum of squared normalised residuals).
+    pub cost: f32,
+    /// Channels in the cost.
+    pub n: u32,
+    a: [[f32; 4]; 4],
+    g: [f32; 4],
+    lambda: f32,
+    /// Converged or given up: further iterations change nothing.
+    pub done: bool,
+}
+
+impl Lm {
+    /// The solver at `start` (`None` when the cost there is not finite).
+    pub fn new(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3], start: [f32; 4]) -> Option<Self> {
+        let mut a = [[0.0; 4]; 4];
+        let mut g = [0.0; 4];
+        let (cost, n) = cost_and_normal(pre, m, &start, tilt, true, &mut a, &mut g)?;
+        Some(Lm {
+            p: start,
+            cost,
+            n,
+            a,
+            g,
+            lambda: 1e-3,
+            done: false,
+        })
+    }
+
+    /// Up to `iterations` more iterations (each one model evaluation).
+    pub fn iterate(&mut self, pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3], iterations: u32) {
+        let mut trial_a = [[0.0; 4]; 4];
+        let mut trial_g = [0.0; 4];
+        for _ in 0..iterations {
+            if self.done {
+                return;
+            }
+            let (p, a) = (self.p, &self.a);
+            let mut aa = *a;
+            for k in 0..4 {
+                aa[k][k] += self.lambda * a[k][k] + 1e-9;
+            }
+            let Some(step) = chol_solve4(&aa, &self.g) else {
+                self.lambda *= 10.0;
+                continue;
+            };
+            let mut trial = [
+                p[0] + step[0],
+                p[1] + step[1],
+                p[2] + step[2],
+                wrap(p[3] + step[3]),
+            ];
+            // Stay below the beacon and within a plausible range (robot on the floor).
+            trial[2] = trial[2].clamp(-8.0, -0.2);
+            trial[0] = trial[0].clamp(-10.0, 10.0);
+            trial[1] = trial[1].clamp(-10.0, 10.0);
+            // The trial with its normal equations: kept when accepted (one evaluation per
+            // iteration).
+            match cost_and_normal(pre, m, &trial, tilt, true, &mut trial_a, &mut trial_g) {
+                Some((c, _)) if c < self.cost => {
+                    // Converged: the accepted step gained less than 0.1 % of the cost (the
+                    // minimum's own value is the noise's chi², so this is far below its spread).
+                    self.done = self.cost - c <= 1e-3 * self.cost;
+                    self.p = trial;
+                    self.lambda = (self.lambda * 0.3).max(1e-7);
+                    self.cost = c;
+                    self.a = trial_a;
+                    self.g = trial_g;
+                }
+                _ => {
+                    self.lambda *= 10.0;
+                    self.done = self.lambda > 1e6;
+                }
+            }
+        }
+    }
+}
+
 /// Levenberg–Marquardt from one start. Returns `(x, y, z, yaw)`, the cost and the channel count.
 pub fn solve_from(
     pre: &Pre,
@@ -261,72 +344,58 @@ pub fn solve_from(
     start: [f32; 4],
     iterations: u32,
 ) -> Option<([f32; 4], f32, u32)> {
-    let mut p = start;
-    let mut a = [[0.0; 4]; 4];
-    let mut g = [0.0; 4];
-    let (mut cost, n) = cost_and_normal(pre, m, &p, tilt, true, &mut a, &mut g)?;
-    let mut lambda = 1e-3f32;
-    let mut trial_a = [[0.0; 4]; 4];
-    let mut trial_g = [0.0; 4];
-    for _ in 0..iterations {
-        let mut aa = a;
-        for k in 0..4 {
-            aa[k][k] += lambda * a[k][k] + 1e-9;
-        }
-        let Some(step) = chol_solve4(&aa, &g) else {
-            lambda *= 10.0;
-            continue;
-        };
-        let mut trial = [
-            p[0] + step[0],
-            p[1] + step[1],
-            p[2] + step[2],
-            wrap(p[3] + step[3]),
-        ];
-        // Stay below the beacon and within a plausible range (robot on the floor).
-        trial[2] = trial[2].clamp(-8.0, -0.2);
-        trial[0] = trial[0].clamp(-10.0, 10.0);
-        trial[1] = trial[1].clamp(-10.0, 10.0);
-        // The trial with its normal equations: kept when accepted (one evaluation per
-        // iteration).
-        match cost_and_normal(pre, m, &trial, tilt, true, &mut trial_a, &mut trial_g) {
-            Some((c, _)) if c < cost => {
-                // Converged: the accepted step gained less than 0.1 % of the cost (the minimum's
-                // own value is the noise's chi², so this is far below its spread).
-                let converged = cost - c <= 1e-3 * cost;
-                p = trial;
-                lambda = (lambda * 0.3).max(1e-7);
-                cost = c;
-                a = trial_a;
-                g = trial_g;
-                if converged {
-                    break;
-                }
-            }
-            _ => {
-                lambda *= 10.0;
-                if lambda > 1e6 {
-                    break;
-                }
-            }
-        }
-    }
-    Some((p, cost, n))
+    let mut lm = Lm::new(pre, m, tilt, start)?;
+    lm.iterate(pre, m, tilt, iterations);
+    Some((lm.p, lm.cost, lm.n))
 }
 
-/// Multi-start solve: four headings × both sides of the beacon at 2 m depth. Returns the best
-/// `(x, y, z, yaw)` and its RMS normalised residual.
+/// Starts of the multi-start solve: four headings × both sides of the beacon at 2 m depth.
+const STARTS: usize = 8;
+/// Iterations every start gets before the field is cut (successive halving).
+const FIRST_ROUND: u32 = 4;
+/// Starts that go on to convergence.
+const KEPT: usize = 3;
+/// Iterations of a start in all.
+const MAX_ITERATIONS: u32 = 25;
+
+/// Multi-start solve: four headings × both sides of the beacon at 2 m depth, every start for
+/// [`FIRST_ROUND`] iterations, then the [`KEPT`] lowest costs to convergence (a start in the
+/// right basin is among the lowest after a few iterations: on 147 random poses with noise the
+/// same solution as running all eight to convergence every time, where 3 iterations with the
+/// best 2 kept still agree and 2 iterations or the best 1 do not; the demo's acquisition frame
+/// costs half of what it did). Returns the best `(x, y, z, yaw)` and its RMS
+/// normalised residual.
 pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4], f32)> {
     use core::f32::consts::{FRAC_PI_2, PI};
-    let mut best: Option<([f32; 4], f32, u32)> = None;
+    let mut field: [Option<Lm>; STARTS] = [None; STARTS];
+    let mut k = 0;
     for &yaw in &[0.0, FRAC_PI_2, PI, -FRAC_PI_2] {
         for &y in &[0.5f32, -0.5] {
-            let start = [0.0, y, -2.0, yaw];
-            if let Some((p, c, n)) = solve_from(pre, m, tilt, start, 25)
-                && best.as_ref().is_none_or(|b| c < b.1)
-            {
-                best = Some((p, c, n));
-            }
+            field[k] = Lm::new(pre, m, tilt, [0.0, y, -2.0, yaw]).map(|mut lm| {
+                lm.iterate(pre, m, tilt, FIRST_ROUND);
+                lm
+            });
+            k += 1;
+        }
+    }
+    // The KEPT lowest costs (a stable order: ties keep the earlier start).
+    let mut order: [usize; STARTS] = core::array::from_fn(|i| i);
+    let key = |i: usize| field[i].map_or(f32::INFINITY, |lm| lm.cost);
+    for i in 1..STARTS {
+        let mut j = i;
+        while j > 0 && key(order[j]) < key(order[j - 1]) {
+            order.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+    let mut best: Option<([f32; 4], f32, u32)> = None;
+    for &i in order.iter().take(KEPT) {
+        let Some(mut lm) = field[i] else {
+            continue;
+        };
+        lm.iterate(pre, m, tilt, MAX_ITERATIONS - FIRST_ROUND);
+        if best.as_ref().is_none_or(|b| lm.cost < b.1) {
+            best = Some((lm.p, lm.cost, lm.n));
         }
     }
     let (p, c, n) = best?;

@@ -611,6 +611,73 @@ fn mirror_sign_resolved_without_prior() {
     }
 }
 
+/// The multi-start's successive halving (every start a few iterations, the lowest few to
+/// convergence) against running every start to convergence, on poses over the whole floor at
+/// 1.5-3 m depth, with measurement noise: the same basin every time.
+#[test]
+fn successive_halving_finds_the_exhaustive_multistarts_solution() {
+    use super::solve::solve_from;
+    let cal = calibrated(2);
+    let truth = true_model(2);
+    let pre = Pre::new(&cal.params);
+    let tilt = rotation([1.0f32, 0.0, 0.0, 0.0]);
+    let mut st = 0x5eed_1234_abcd_0042u64;
+    let mut rnd = || {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        (st >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let (mut same, mut cases) = (0, 0);
+    for _ in 0..150 {
+        let (x, y) = (rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0);
+        let (z, yaw) = (
+            -1.5 - 1.5 * rnd(),
+            (rnd() * 2.0 - 1.0) * core::f32::consts::PI,
+        );
+        let q = [libm::cosf(yaw / 2.0), 0.0, 0.0, libm::sinf(yaw / 2.0)];
+        let amp = amplitudes(&truth, [x, y, z], q);
+        let mut m = Meas::default();
+        for j in 0..PD_COUNT {
+            for i in 0..2 {
+                // 1 % amplitude noise.
+                let v = amp[j][i] * (1.0 + 0.01 * (rnd() * 2.0 - 1.0) * 1.7);
+                m.v[j][i] = v - cal.params.offset_v[j][i];
+                m.var[j][i] = 0.01 * 0.01;
+            }
+        }
+        if m.v.iter().any(|row| !(row[0] > 0.02 && row[1] > 0.02)) {
+            continue;
+        }
+        let mut best: Option<([f32; 4], f32)> = None;
+        for &yaw0 in &[
+            0.0,
+            core::f32::consts::FRAC_PI_2,
+            core::f32::consts::PI,
+            -core::f32::consts::FRAC_PI_2,
+        ] {
+            for &y0 in &[0.5f32, -0.5] {
+                if let Some((p, c, _)) = solve_from(&pre, &m, &tilt, [0.0, y0, -2.0, yaw0], 25)
+                    && best.is_none_or(|b| c < b.1)
+                {
+                    best = Some((p, c));
+                }
+            }
+        }
+        let Some((pe, _)) = best else { continue };
+        cases += 1;
+        if let Some((p, _)) = multistart(&pre, &m, &tilt) {
+            let d = ((p[0] - pe[0]).powi(2) + (p[1] - pe[1]).powi(2)).sqrt();
+            if d < 0.01 && super::solve::wrap(p[3] - pe[3]).abs() < 0.01 {
+                same += 1;
+            }
+        }
+    }
+    std::println!("successive halving agrees with the exhaustive multi-start in {same} of {cases}");
+    assert!(cases >= 100, "{cases} usable poses");
+    assert_eq!(same, cases);
+}
+
 #[test]
 fn occluded_photodiode_is_dropped_alone_and_blackout_recovers() {
     let cal = calibrated(2);

@@ -36,8 +36,9 @@ pub struct McuBenchArgs {
 pub const INSTRUCTIONS_PER_STEP_BUDGET: u32 = 50_000;
 /// Goal for the Teensy image's flash use, bytes.
 pub const FLASH_BUDGET_BYTES: u32 = 64 * 1024;
-/// Goal for one 30 ms frame of full mode with its IMU samples (issue 8), instructions. Asserted
-/// by `cargo xtask test` only once the demo meets it; until then the step reports the figure.
+/// Goal for one 30 ms tracking frame of full mode with its IMU samples (issue 8), instructions;
+/// asserted by `cargo xtask test` on the demo (the multi-start acquisition frame is reported
+/// apart).
 pub const FULL_INSTRUCTIONS_PER_STEP_GOAL: u32 = 100_000;
 
 fn harness_elf(mode: &str) -> PathBuf {
@@ -150,14 +151,16 @@ pub fn test_steps() -> Vec<Step> {
             "mcu-bench: QEMU Cortex-M4 vs host, bit-identical, budgets",
             move |_| bench(&test_source(), "paper", false, &budget),
         ),
-        // Full mode: bit-identity is asserted; the cost is reported against the 100,000 goal,
-        // which is not asserted while the demo does not meet it (see README).
+        // Full mode: bit-identity and the 100,000 goal on the tracking frames.
         Step::external(
-            "mcu-bench full mode: QEMU Cortex-M4 vs host, bit-identical (cost reported)",
+            "mcu-bench full mode: QEMU Cortex-M4 vs host, bit-identical, goal",
             move |_| {
+                let goal = FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string();
                 let mut extra = vec![
                     "--goal-insns-per-step".to_string(),
-                    FULL_INSTRUCTIONS_PER_STEP_GOAL.to_string(),
+                    goal.clone(),
+                    "--max-insns-per-step".to_string(),
+                    goal,
                 ];
                 let cal = full_calibration();
                 if cal.is_file() {

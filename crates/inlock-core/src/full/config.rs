@@ -53,7 +53,7 @@ pub struct FullConfig {
     /// receiver level, for floors flatter than the accelerometer's bias).
     pub use_imu_tilt: bool,
     /// Time constant of the accelerometer-bias estimate, s (the tilt filter removes the bias
-    /// from every sample and learns it as the slow integral of the body-frame tilt, see
+    /// before every correction and learns it as the slow integral of the body-frame tilt, see
     /// [`super::tilt`]; a world-fixed slope turns with the robot and is not taken for bias);
     /// 0 = no bias removal.
     pub accel_bias_tau_s: f32,
@@ -69,8 +69,9 @@ pub struct FullConfig {
     pub tilt_kp: f32,
     /// Tilt filter integral (gyro bias) gain, rad/s² per unit error.
     pub tilt_ki: f32,
-    /// Accelerometer samples whose norm (after removing the robot's own acceleration) differs from
-    /// g by more than this do not correct the tilt, m/s².
+    /// A frame's mean accelerometer sample whose norm (after removing the robot's own
+    /// acceleration) differs from g by more than this does not correct the tilt, m/s² (the first
+    /// sample, which sets the tilt, is gated alike).
     pub accel_gate_m_s2: f32,
     /// Without any accepted channel for this long the filter re-initialises from a multi-start
     /// solve when the beacon is seen again, s.

@@ -1,5 +1,6 @@
-//! The full-mode estimator pipeline: tilt filter on every IMU sample, and on every optical frame
-//! an EKF prediction with the integrated yaw rate, per-channel validation (saturation, occlusion,
+//! The full-mode estimator pipeline: the tilt filter's gyroscope step on every IMU sample, and on
+//! every optical frame its accelerometer correction (the frame's mean sample), an EKF prediction
+//! with the integrated yaw rate, per-channel validation (saturation, occlusion,
 //! non-finite), sequential scalar updates on the log amplitudes through the physical model with
 //! innovation gating, and loss / recovery handling with a multi-start re-initialisation.
 

@@ -11,7 +11,8 @@
 //! Cost matters on the soft-float Cortex-M4, so both steps exploit sparsity: the transition is
 //! `F = I + G` with at most eight non-zeros in `G`, propagated as `P + G P + P Gᵀ + G P Gᵀ` in
 //! two sparse passes; measurements are scalar (one log amplitude at a time) with a Jacobian row
-//! that is non-zero in `x, y, z, yaw` only, applied sequentially with the symmetric update.
+//! that is non-zero in `x, y, z, yaw`, the common gain and the channel's offset only, applied
+//! sequentially with the symmetric update.
 #![allow(non_snake_case)]
 
 use super::model::{fadd, fmul, fsub};
@@ -145,7 +146,8 @@ impl Ekf {
     /// Cost on the soft-float MCU, where it dominates a frame: the covariance arithmetic is done
     /// in block floating point ([`FixedP`]: `P_ij = q_ij · 2^(f_i + f_j)` with one power of two
     /// per state and 32-bit integer `q`), where a product is one `smull` instead of a
-    /// soft-float call. The state, `S` and the gain stay in f32. Integer arithmetic only, so the
+    /// soft-float call; the state's change is held the same way (see [`Block`]), `S` and the
+    /// gain stay in f32. Integer arithmetic only, so the
     /// host and the MCU agree bit for bit; the result differs from the plain f32 update by
     /// rounding only (the fixed-point entries carry at least 28 bits relative to
     /// `sqrt(P_ii P_jj)`, more than f32's 24). Rows of `P hᵀ` that are exactly zero (the offset
@@ -1026,6 +1028,114 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The scalar update in f64 (the reference): row `h` over x, y, z, yaw, 1 for the common
+    /// gain, `h_off` at `i_off`.
+    fn update_f64(x: &mut [f64; N], p: &mut [[f64; N]; N], row: &[f64; N], nu: f64, r: f64) {
+        let ph: [f64; N] = core::array::from_fn(|i| (0..N).map(|j| p[i][j] * row[j]).sum());
+        let s: f64 = (0..N).map(|i| row[i] * ph[i]).sum::<f64>() + r;
+        for i in 0..N {
+            x[i] += ph[i] * nu / s;
+            for j in 0..N {
+                p[i][j] -= ph[i] * ph[j] / s;
+            }
+        }
+    }
+
+    /// Residual rows in a block that falls back to the f32 update midway (a row on an index the
+    /// block form does not take: flushed, updated in f32, reloaded, the later residuals taken
+    /// from the rebased state) and with measurements precise enough to shrink variances by
+    /// 2^4 and more in one update (rows renormalised, their state change shifted with them):
+    /// against the same updates in f64, the block's innovations and states are no further off
+    /// than the plain f32 filter's (plus the f32 rounding of the state itself).
+    #[test]
+    fn residual_rows_survive_fallbacks_and_renormalisation() {
+        let mut rng = Rng(0x00fa_11ba_c4ed);
+        let mut renormalised = 0;
+        let (mut worst_block, mut worst_f32) = (0.0f64, 0.0f64);
+        for case in 0..400 {
+            let p = covariance(&mut rng, true);
+            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let mut a = Ekf { x, P: p };
+            let mut b = a;
+            let mut xe = x.map(f64::from);
+            let mut pe = p.map(|row| row.map(f64::from));
+            // Precise rows: r far below h P h^T shrinks the variances along h by orders.
+            let r = if case % 2 == 0 { 1e-4 } else { 1e-6 };
+            let mut blk = a.block();
+            for k in 0..6 {
+                let h = [
+                    rng.next() * 3.0,
+                    rng.next() * 3.0,
+                    rng.next() * 5.0,
+                    rng.next() * 0.3,
+                ];
+                let h_off = 2.0 + rng.next();
+                // Row 2 on x's index as its "offset": the block form refuses it.
+                let i_off = if k == 2 { IX } else { IO + k % 3 };
+                let mut row = [0.0f64; N];
+                for i in 0..4 {
+                    row[i] = f64::from(h[i]);
+                }
+                row[IC] = 1.0;
+                row[i_off] += f64::from(h_off);
+                let res = rng.next() * 0.05;
+                // The exact innovation at the exact state.
+                let nu_e = f64::from(res)
+                    - (0..N)
+                        .map(|i| row[i] * (xe[i] - f64::from(x[i])))
+                        .sum::<f64>();
+                let q_before = blk.fp.q;
+                let x_now = blk.x();
+                let (ua, nu_a) = blk.update_ln_residual(res, &h, i_off, h_off, r, 1e9);
+                // The innovation's error is the state's (h times it) plus the f32 rounding of
+                // a six-term dot product and a difference (a few ulp of the terms).
+                let by_state: f64 = (0..N)
+                    .map(|i| (row[i] * (f64::from(x_now[i]) - xe[i])).abs())
+                    .sum();
+                let size: f64 = (0..N)
+                    .map(|i| (row[i] * (f64::from(x_now[i]) - f64::from(x[i]))).abs())
+                    .sum::<f64>()
+                    + f64::from(res).abs();
+                let e_nu = (f64::from(nu_a) - nu_e).abs();
+                assert!(
+                    e_nu <= by_state + 4e-7 * size + 1e-12,
+                    "{case}/{k}: nu error {e_nu:e} > {by_state:e} + {:e}",
+                    4e-7 * size
+                );
+                if (0..N).any(|i| blk.fp.q[i][i] > q_before[i][i]) {
+                    renormalised += 1;
+                }
+                let nu_b = {
+                    let dx = |i: usize| f64::from(b.x[i]) - f64::from(x[i]);
+                    (f64::from(res) - (0..N).map(|i| row[i] * dx(i)).sum::<f64>()) as f32
+                };
+                assert_eq!(ua, b.update_ln_f32(nu_b, &h, i_off, h_off, r, 1e9));
+                update_f64(&mut xe, &mut pe, &row, nu_e, f64::from(r));
+                let xa = blk.x();
+                // Errors against f64 relative to the state's standard deviation; the f32
+                // rounding of the state itself (2^-24 |x|) allowed on top.
+                for i in 0..N {
+                    let sd = pe[i][i].max(1e-30).sqrt();
+                    let round = 6e-8 * xe[i].abs();
+                    let ea = ((f64::from(xa[i]) - xe[i]).abs() - round).max(0.0) / sd;
+                    let eb = ((f64::from(b.x[i]) - xe[i]).abs() - round).max(0.0) / sd;
+                    worst_block = worst_block.max(ea);
+                    worst_f32 = worst_f32.max(eb);
+                }
+            }
+        }
+        std::println!(
+            "worst state error / sd: block {worst_block:.2e}, f32 {worst_f32:.2e}; {renormalised} renormalising updates"
+        );
+        // No further off than f32 (a wrong power of two would be off by the whole step, ~1 sd).
+        assert!(
+            worst_block <= 2.0 * worst_f32 + 1e-6,
+            "{worst_block:e} vs {worst_f32:e}"
+        );
+        // The precise half renormalises rows.
+        assert!(renormalised > 100, "{renormalised}");
     }
 
     #[test]

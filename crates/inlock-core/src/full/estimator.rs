@@ -402,7 +402,7 @@ impl FullEstimator {
                 *v *= k;
             }
         }
-        let Some((p, rms)) = multistart(&self.pre, &mc, &tilt) else {
+        let Some((p, rms)) = multistart(&self.pre, &mc, &tilt, self.cfg.init_max_rms) else {
             return false;
         };
         if !(rms <= self.cfg.init_max_rms) {
@@ -578,8 +578,17 @@ impl FullEstimator {
                     let var = m.var[j][i];
                     let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
                     if !positive(var) {
+                        // Zero: not measured. NaN (only from non-finite noise settings): as the
+                        // update would have judged it, degenerate.
+                        let nan = crate::quat::bits(var) & 0x7fff_ffff > 0x7f80_0000;
+                        let status = if nan {
+                            health.insert(Health::REJECT_DEGENERATE);
+                            RowStatus::Invalid
+                        } else {
+                            RowStatus::Unused
+                        };
                         if let Some(r) = report.as_deref_mut() {
-                            push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, RowStatus::Unused);
+                            push_row(r, kind, j, f32::NAN, f32::NAN, f32::NAN, status);
                         }
                         continue;
                     }
@@ -929,32 +938,44 @@ mod tests {
     use super::{max0, positive, rotate_cs, rotate_cs_twice, us_to_s};
 
     /// A million frames of heading kept by rotations alone (two per frame, the prediction's and
-    /// the update's) against the angle summed in f64.
+    /// the update's) and, as the EKF keeps it, as a wrapped f32 angle: both against the angle
+    /// summed in f64, and against each other (the reported attitude comes from the rotation,
+    /// the state's heading from the angle).
     #[test]
     fn heading_kept_by_rotations_does_not_drift() {
+        use super::wrap;
         let mut st = 0x9e37_79b9_7f4a_7c15u64;
-        let (mut cs, mut psi) = ([1.0f32, 0.0], 0.0f64);
-        let mut worst = 0.0f64;
+        let (mut cs, mut x, mut psi) = ([1.0f32, 0.0], 0.0f32, 0.0f64);
+        let (mut worst_cs, mut worst_x, mut worst_apart) = (0.0f64, 0.0f64, 0.0f64);
+        let err = |e: f64| libm::remainder(e, 2.0 * core::f64::consts::PI).abs();
         for k in 0..1_000_000 {
             st ^= st << 13;
             st ^= st >> 7;
             st ^= st << 17;
             // Turning at up to ±2 rad/s over 30 ms frames (half steps ±0.03 rad), a small
-            // correction after each.
-            let half = ((st & 0xffff) as f32 / 32768.0 - 1.0) * 0.03;
+            // correction after each; a steady 1 rad/s turn on top, so the angle wraps often.
+            let half = ((st & 0xffff) as f32 / 32768.0 - 1.0) * 0.03 + 0.015;
             let corr = (((st >> 16) & 0xffff) as f32 / 32768.0 - 1.0) * 0.002;
             let (_, end) = rotate_cs_twice(cs, half);
             cs = rotate_cs(end, corr);
+            x = wrap(x + 2.0 * half);
+            x = wrap(x + corr);
             psi += 2.0 * f64::from(half) + f64::from(corr);
             if k % 1000 == 0 {
-                let e = libm::atan2(f64::from(cs[1]), f64::from(cs[0])) - psi;
-                let e = libm::remainder(e, 2.0 * core::f64::consts::PI).abs();
-                worst = worst.max(e);
+                let a = libm::atan2(f64::from(cs[1]), f64::from(cs[0]));
+                worst_cs = worst_cs.max(err(a - psi));
+                worst_x = worst_x.max(err(f64::from(x) - psi));
+                worst_apart = worst_apart.max(err(a - f64::from(x)));
             }
         }
-        std::println!("worst heading drift over 1e6 frames: {worst:.2e} rad");
-        // Random-walk rounding, ~1e-7 per step: sqrt(2e6) * 1e-7 = 1.4e-4 rad.
-        assert!(worst < 5e-4, "{worst}");
+        std::println!(
+            "worst drift over 1e6 frames: rotation {worst_cs:.2e}, angle {worst_x:.2e}, \
+             apart {worst_apart:.2e} rad"
+        );
+        // Random-walk rounding, ~1e-7 per step over 2e6 steps: ~1.4e-4 rad.
+        assert!(worst_cs < 2e-4, "{worst_cs}");
+        assert!(worst_x < 2e-4, "{worst_x}");
+        assert!(worst_apart < 2e-4, "{worst_apart}");
     }
 
     /// The integer forms against the float expressions they replace, on every special value and

@@ -232,7 +232,13 @@ pub fn chol_solve4(a: &[[f32; 4]; 4], b: &[f32; 4]) -> Option<[f32; 4]> {
     }
 }
 
-/// Wraps an angle to (-pi, pi].
+/// 2π in two parts: f32's 2π is 1.7e-7 above the true one, an error every wrap would add to the
+/// angle (and a heading kept as an angle would drift from one kept as a rotation).
+const TAU_HI: f32 = core::f32::consts::TAU;
+/// `2π - TAU_HI`.
+const TAU_LO: f32 = -1.748_455_6e-7;
+
+/// Wraps an angle to (-pi, pi] (any finite input in bounded time; non-finite: 0).
 pub fn wrap(a: f32) -> f32 {
     use core::f32::consts::PI;
     let m = crate::quat::bits(a) & 0x7fff_ffff;
@@ -243,12 +249,18 @@ pub fn wrap(a: f32) -> f32 {
     if m >= 0x7f80_0000 {
         return 0.0;
     }
-    let mut a = a;
+    // Far out (garbage, not a heading): the remainder first, so the loops below run at most twice.
+    let mut a = if m >= (8.0 * PI).to_bits() {
+        libm::remainderf(a, TAU_HI)
+    } else {
+        a
+    };
+    // a - TAU_HI is exact for a in [pi, 4 pi] (Sterbenz); the low part then rounds once.
     while a > PI {
-        a = fsub(a, 2.0 * PI);
+        a = fsub(fsub(a, TAU_HI), TAU_LO);
     }
     while a <= -PI {
-        a = fadd(a, 2.0 * PI);
+        a = fadd(fadd(a, TAU_HI), TAU_LO);
     }
     a
 }
@@ -319,8 +331,10 @@ impl Lm {
             match cost_and_normal(pre, m, &trial, tilt, true, &mut trial_a, &mut trial_g) {
                 Some((c, _)) if c < self.cost => {
                     // Converged: the accepted step gained less than 0.1 % of the cost (the
-                    // minimum's own value is the noise's chi², so this is far below its spread).
-                    self.done = self.cost - c <= 1e-3 * self.cost;
+                    // minimum's own value is the noise's chi², so this is far below its spread)
+                    // and was not a heavily damped one (after rejections a short step gains
+                    // little far from the minimum).
+                    self.done = self.cost - c <= 1e-3 * self.cost && self.lambda <= 1e-3;
                     self.p = trial;
                     self.lambda = (self.lambda * 0.3).max(1e-7);
                     self.cost = c;
@@ -359,13 +373,18 @@ const KEPT: usize = 3;
 const MAX_ITERATIONS: u32 = 25;
 
 /// Multi-start solve: four headings × both sides of the beacon at 2 m depth, every start for
-/// [`FIRST_ROUND`] iterations, then the [`KEPT`] lowest costs to convergence (a start in the
-/// right basin is among the lowest after a few iterations: on 147 random poses with noise the
-/// same solution as running all eight to convergence every time, where 3 iterations with the
-/// best 2 kept still agree and 2 iterations or the best 1 do not; the demo's acquisition frame
-/// costs half of what it did). Returns the best `(x, y, z, yaw)` and its RMS
-/// normalised residual.
-pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4], f32)> {
+/// [`FIRST_ROUND`] iterations, then the [`KEPT`] lowest costs to convergence; when none of them
+/// fits (RMS normalised residual above `accept_rms`) the other starts too. A start in the right
+/// basin is usually among the lowest after a few iterations (the demo's acquisition frame costs
+/// half of running all eight), not always: at some poses the three cheapest are all wrong,
+/// and the fallback keeps the eight-start solve's answer there (unit-tested on random poses and
+/// on such a pose). Returns the best `(x, y, z, yaw)` and its RMS normalised residual.
+pub fn multistart(
+    pre: &Pre,
+    m: &Meas,
+    tilt: &[[f32; 3]; 3],
+    accept_rms: f32,
+) -> Option<([f32; 4], f32)> {
     use core::f32::consts::{FRAC_PI_2, PI};
     let mut field: [Option<Lm>; STARTS] = [None; STARTS];
     let mut k = 0;
@@ -378,7 +397,7 @@ pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4]
             k += 1;
         }
     }
-    // The KEPT lowest costs (a stable order: ties keep the earlier start).
+    // The lowest costs first (a stable order: ties keep the earlier start).
     let mut order: [usize; STARTS] = core::array::from_fn(|i| i);
     let key = |i: usize| field[i].map_or(f32::INFINITY, |lm| lm.cost);
     for i in 1..STARTS {
@@ -389,7 +408,10 @@ pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4]
         }
     }
     let mut best: Option<([f32; 4], f32, u32)> = None;
-    for &i in order.iter().take(KEPT) {
+    for (rank, &i) in order.iter().enumerate() {
+        if rank >= KEPT && best.is_some_and(|b| rms_of(b.1, b.2).is_some_and(|r| r <= accept_rms)) {
+            break;
+        }
         let Some(mut lm) = field[i] else {
             continue;
         };
@@ -399,10 +421,11 @@ pub fn multistart(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3]) -> Option<([f32; 4]
         }
     }
     let (p, c, n) = best?;
-    // Four unknowns: need at least five channels for a residual that means anything.
-    if n < 5 {
-        return None;
-    }
-    let dof = (n - 4) as f32;
-    Some((p, libm::sqrtf(c / dof)))
+    Some((p, rms_of(c, n)?))
+}
+
+/// RMS normalised residual of a cost over `n` channels for four unknowns (`None` below five
+/// channels: no residual that means anything).
+fn rms_of(cost: f32, n: u32) -> Option<f32> {
+    (n >= 5).then(|| libm::sqrtf(cost / (n - 4) as f32))
 }

@@ -595,7 +595,7 @@ fn mirror_sign_resolved_without_prior() {
                 m.var[j][i] = 0.01 * 0.01;
             }
         }
-        let (p, rms) = multistart(&pre, &m, &tilt).expect("solution");
+        let (p, rms) = multistart(&pre, &m, &tilt, cfg.init_max_rms).expect("solution");
         assert!(rms < cfg.init_max_rms);
         // Noise-free input, calibrated (not exact) model: within 2 cm and 0.02 rad, right side.
         assert!(
@@ -611,9 +611,43 @@ fn mirror_sign_resolved_without_prior() {
     }
 }
 
+/// A noisy frame at pose `(x, y, z, yaw)` (1.7 % amplitude noise), or `None` where a channel is
+/// too dark to use.
+fn noisy_frame(
+    truth: &ModelParams,
+    cal: &ModelCalibration,
+    pose: [f32; 4],
+    rnd: &mut impl FnMut() -> f32,
+) -> Option<Meas> {
+    let [x, y, z, yaw] = pose;
+    let q = [libm::cosf(yaw / 2.0), 0.0, 0.0, libm::sinf(yaw / 2.0)];
+    let amp = amplitudes(truth, [x, y, z], q);
+    let mut m = Meas::default();
+    for j in 0..PD_COUNT {
+        for i in 0..2 {
+            let v = amp[j][i] * (1.0 + 0.01 * (rnd() * 2.0 - 1.0) * 1.7);
+            m.v[j][i] = v - cal.params.offset_v[j][i];
+            m.var[j][i] = 0.01 * 0.01;
+        }
+    }
+    m.v.iter()
+        .all(|row| row[0] > 0.02 && row[1] > 0.02)
+        .then_some(m)
+}
+
+/// Within 10 cm and 0.1 rad of `truth`: the right basin (noise and the calibrated model's own
+/// error move the minimum by centimetres at 3 m; the wrong basins are decimetres off).
+fn near(p: [f32; 4], truth: [f32; 4]) -> bool {
+    let d =
+        ((p[0] - truth[0]).powi(2) + (p[1] - truth[1]).powi(2) + (p[2] - truth[2]).powi(2)).sqrt();
+    d < 0.1 && super::solve::wrap(p[3] - truth[3]).abs() < 0.1
+}
+
 /// The multi-start's successive halving (every start a few iterations, the lowest few to
-/// convergence) against running every start to convergence, on poses over the whole floor at
-/// 1.5-3 m depth, with measurement noise: the same basin every time.
+/// convergence, the rest only when those do not fit) against running every start to
+/// convergence, on poses over the whole floor at 1.5-3 m depth with measurement noise, on two
+/// seeds: the true pose whenever the exhaustive solve finds it; and at a pose where the three
+/// cheapest starts after the first round are all in wrong basins (found in review), every time.
 #[test]
 fn successive_halving_finds_the_exhaustive_multistarts_solution() {
     use super::solve::solve_from;
@@ -621,34 +655,8 @@ fn successive_halving_finds_the_exhaustive_multistarts_solution() {
     let truth = true_model(2);
     let pre = Pre::new(&cal.params);
     let tilt = rotation([1.0f32, 0.0, 0.0, 0.0]);
-    let mut st = 0x5eed_1234_abcd_0042u64;
-    let mut rnd = || {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        (st >> 40) as f32 / (1u64 << 24) as f32
-    };
-    let (mut same, mut cases) = (0, 0);
-    for _ in 0..150 {
-        let (x, y) = (rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0);
-        let (z, yaw) = (
-            -1.5 - 1.5 * rnd(),
-            (rnd() * 2.0 - 1.0) * core::f32::consts::PI,
-        );
-        let q = [libm::cosf(yaw / 2.0), 0.0, 0.0, libm::sinf(yaw / 2.0)];
-        let amp = amplitudes(&truth, [x, y, z], q);
-        let mut m = Meas::default();
-        for j in 0..PD_COUNT {
-            for i in 0..2 {
-                // 1 % amplitude noise.
-                let v = amp[j][i] * (1.0 + 0.01 * (rnd() * 2.0 - 1.0) * 1.7);
-                m.v[j][i] = v - cal.params.offset_v[j][i];
-                m.var[j][i] = 0.01 * 0.01;
-            }
-        }
-        if m.v.iter().any(|row| !(row[0] > 0.02 && row[1] > 0.02)) {
-            continue;
-        }
+    let accept = FullConfig::default().init_max_rms;
+    let exhaustive = |m: &Meas| {
         let mut best: Option<([f32; 4], f32)> = None;
         for &yaw0 in &[
             0.0,
@@ -657,25 +665,65 @@ fn successive_halving_finds_the_exhaustive_multistarts_solution() {
             -core::f32::consts::FRAC_PI_2,
         ] {
             for &y0 in &[0.5f32, -0.5] {
-                if let Some((p, c, _)) = solve_from(&pre, &m, &tilt, [0.0, y0, -2.0, yaw0], 25)
+                if let Some((p, c, _)) = solve_from(&pre, m, &tilt, [0.0, y0, -2.0, yaw0], 25)
                     && best.is_none_or(|b| c < b.1)
                 {
                     best = Some((p, c));
                 }
             }
         }
-        let Some((pe, _)) = best else { continue };
-        cases += 1;
-        if let Some((p, _)) = multistart(&pre, &m, &tilt) {
-            let d = ((p[0] - pe[0]).powi(2) + (p[1] - pe[1]).powi(2)).sqrt();
-            if d < 0.01 && super::solve::wrap(p[3] - pe[3]).abs() < 0.01 {
-                same += 1;
+        best
+    };
+    let (mut found, mut cases) = (0, 0);
+    for seed in [0x5eed_1234_abcd_0042u64, 0x0dd_ba11_cafe_f00d] {
+        let mut st = seed;
+        let mut rnd = || {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            (st >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for _ in 0..150 {
+            let pose = [
+                rnd() * 2.0 - 1.0,
+                rnd() * 2.0 - 1.0,
+                -1.5 - 1.5 * rnd(),
+                (rnd() * 2.0 - 1.0) * core::f32::consts::PI,
+            ];
+            let Some(m) = noisy_frame(&truth, &cal, pose, &mut rnd) else {
+                continue;
+            };
+            if !exhaustive(&m).is_some_and(|(p, _)| near(p, pose)) {
+                continue;
+            }
+            cases += 1;
+            if multistart(&pre, &m, &tilt, accept)
+                .is_some_and(|(p, r)| near(p, pose) && r <= accept)
+            {
+                found += 1;
             }
         }
     }
-    std::println!("successive halving agrees with the exhaustive multi-start in {same} of {cases}");
-    assert!(cases >= 100, "{cases} usable poses");
-    assert_eq!(same, cases);
+    std::println!("successive halving finds the true pose in {found} of {cases}");
+    assert!(cases >= 200, "{cases} usable poses");
+    assert_eq!(found, cases);
+    // The pose where the cheapest three after four iterations are all wrong.
+    let hard = [-0.914f32, -0.950, -1.502, -2.302];
+    let mut st = 0x0123_4567_89ab_cdefu64;
+    let mut rnd = || {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        (st >> 40) as f32 / (1u64 << 24) as f32
+    };
+    for draw in 0..50 {
+        let m = noisy_frame(&truth, &cal, hard, &mut rnd).expect("visible");
+        let r = multistart(&pre, &m, &tilt, accept);
+        assert!(
+            r.is_some_and(|(p, rms)| near(p, hard) && rms <= accept),
+            "draw {draw}: {r:?}"
+        );
+    }
 }
 
 #[test]
@@ -951,9 +999,10 @@ fn tilt_filter_learns_a_body_fixed_accelerometer_bias_while_turning() {
     // A figure-eight's yaw rate: ±1 rad/s, changing sign every 6 s.
     let eight = |t: f64| libm::sin(2.0 * core::f64::consts::PI * t / 12.0);
     // 0.3 / -0.25 m/s² is 31 / 25 mrad of false tilt (the BNO055's ±0.4 m/s² class).
-    // Correcting with every sample and with the mean of three (the estimator's frame): the
-    // correction's bandwidth (0.16 Hz) is far below both rates, so the same bounds hold.
-    for per_correction in [1, 3] {
+    // Correcting with every sample, with the mean of three (the estimator's frame) and of ten
+    // (its cadence without optical frames): the correction's bandwidth (0.16 Hz) is far below
+    // every one of these rates, so the same bounds hold.
+    for per_correction in [1, 3, 10] {
         let (worst, b) = turning_tilt_run([0.0, 0.0], [0.3, -0.25], 60.0, per_correction, eight);
         std::println!("level, 1/{per_correction}: worst tilt error {worst:.4} rad, bias {b:?}");
         // 2 mrad: a tenth of the bias and below the floor's slopes.

@@ -214,12 +214,19 @@ impl TiltFilter {
             && gt(fmul(n2, hi2), f2)
             && let Some(m) = normalise(f)
         {
-            // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u).
+            // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u). One
+            // explicit step of kp e over the samples' span: stable for kp dt < 2, so kp dt is
+            // held to 0.5 (kp = 1 rad/s gives 0.03 per frame, 0.1 over the 0.1 s without frames).
             let e = cross(m, self.up_body);
             let mut w = [0.0f32; 3];
             let kdt = fmul(gains.ki, dt);
+            let kp = if gt(fmul(gains.kp, dt), 0.5) {
+                0.5 / dt
+            } else {
+                gains.kp
+            };
             for a in 0..3 {
-                w[a] = fmul(gains.kp, e[a]);
+                w[a] = fmul(kp, e[a]);
                 let b = fsub(self.bias_rad_s[a], fmul(kdt, e[a]));
                 self.bias_rad_s[a] = clamp_sym(b, 0.2);
             }
@@ -231,22 +238,6 @@ impl TiltFilter {
             let b = fadd(self.accel_bias_m_s2[a], fmul(kb, self.up_body[a]));
             self.accel_bias_m_s2[a] = clamp_sym(b, 2.0);
         }
-    }
-
-    /// One IMU step with its own correction ([`TiltFilter::propagate`], then
-    /// [`TiltFilter::correct`] with this sample alone): `kin_accel` the body's own acceleration
-    /// in the body frame (m/s²). Returns the yaw rate about world z, rad/s.
-    pub fn update(
-        &mut self,
-        gyro: [f32; 3],
-        accel: [f32; 3],
-        kin_accel: [f32; 3],
-        dt: f32,
-        gains: &TiltGains,
-    ) -> f32 {
-        let r = self.propagate(gyro, accel, dt);
-        self.correct(kin_accel, gains);
-        r
     }
 
     /// The tilt-only rotation body → level frame, quaternion `[w, x, y, z]` with zero yaw twist:

@@ -369,6 +369,11 @@ impl Config {
             "gates.accel_max_m_s2",
             "a positive acceleration",
         )?;
+        // Full mode's settings: where std is (host tools, files); on the MCU the full estimator
+        // checks them when it is built (`Estimator::try_new`), and the paper image, which never
+        // runs them, does not carry the checks (3.7 KB).
+        #[cfg(feature = "std")]
+        self.full.validate()?;
         Ok(())
     }
 
@@ -420,5 +425,27 @@ mod tests {
         let mut c = Config::paper_default();
         c.cf.gain_acc = 1.5;
         assert_eq!(c.validate().unwrap_err().field, "cf.gain_acc");
+    }
+
+    /// Full mode's settings are checked too (with std): NaN and infinite gates, negative noise
+    /// terms and gains are refused by name; an infinite learning delay (never learn) is allowed.
+    #[test]
+    #[cfg(feature = "std")]
+    fn invalid_full_settings_name_their_field() {
+        type Set = fn(&mut Config);
+        let refused: [(Set, &str); 4] = [
+            (|c| c.full.gate_nis = f32::INFINITY, "full.gate_nis"),
+            (|c| c.full.tilt_kp = -1.0, "full.tilt_kp"),
+            (|c| c.full.model_noise_ln = f32::NAN, "full.model_noise_ln"),
+            (|c| c.full.max_dt_s = 0.0, "full.max_dt_s"),
+        ];
+        for (set, field) in refused {
+            let mut c = Config::paper_default();
+            set(&mut c);
+            assert_eq!(c.validate().unwrap_err().field, field);
+        }
+        let mut c = Config::paper_default();
+        c.full.offset_learn_after_s = f32::INFINITY;
+        assert_eq!(c.validate(), Ok(()));
     }
 }

@@ -24,6 +24,9 @@ pub enum EstimatorError {
     /// `Mode::Full` needs the physical-model calibration (`Calibration::model`).
     #[error("mode `full` needs a model calibration (`model` table in the calibration file)")]
     MissingModelCalibration,
+    /// A full-mode setting out of its range ([`crate::full::FullConfig::validate`]).
+    #[error("invalid full-mode setting: {0}")]
+    InvalidFullConfig(crate::config::InvalidField),
 }
 
 /// The InLock estimator (multi-rate: IMU samples and optical frames in arrival order).
@@ -39,6 +42,9 @@ impl Estimator {
         let inner = match cfg.mode {
             Mode::Paper => Inner::Paper(PaperEstimator::new(cfg, cal)),
             Mode::Full => {
+                cfg.full
+                    .validate()
+                    .map_err(EstimatorError::InvalidFullConfig)?;
                 let model = cal
                     .model
                     .as_ref()

@@ -179,8 +179,15 @@ impl Filter for CoreFilter {
         }
         #[cfg(feature = "full")]
         {
-            self.est = inlock_core::Estimator::try_new(&cfg, &self.cal)
-                .map_err(|_| ConfigRejected::NoModelCalibration)?;
+            self.est = inlock_core::Estimator::try_new(&cfg, &self.cal).map_err(|e| match e {
+                inlock_core::estimator::EstimatorError::MissingModelCalibration => {
+                    ConfigRejected::NoModelCalibration
+                }
+                // A full-mode setting out of range (the host's Config::validate names it).
+                inlock_core::estimator::EstimatorError::InvalidFullConfig(_) => {
+                    ConfigRejected::Invalid
+                }
+            })?;
             self.est.set_update_reports(false);
         }
         Ok(())

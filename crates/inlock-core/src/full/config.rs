@@ -126,6 +126,83 @@ impl Default for FullConfig {
     }
 }
 
+impl FullConfig {
+    /// Every field finite and in its range (gates, noise terms, gains and times positive or
+    /// non-negative as they must be: a NaN or infinite setting would reach the filter's
+    /// arithmetic unchecked). Called by [`crate::Config::validate`].
+    pub fn validate(&self) -> Result<(), crate::config::InvalidField> {
+        let positive = [
+            (self.gate_nis, "full.gate_nis"),
+            (self.saturation_v, "full.saturation_v"),
+            (self.gain_drift_tau_s, "full.gain_drift_tau_s"),
+            (self.noise_scale, "full.noise_scale"),
+            (self.accel_gate_m_s2, "full.accel_gate_m_s2"),
+            (self.lost_timeout_s, "full.lost_timeout_s"),
+            (self.max_dt_s, "full.max_dt_s"),
+            (self.init_max_rms, "full.init_max_rms"),
+            (self.init_velocity_sigma_m_s, "full.init_velocity_sigma_m_s"),
+        ];
+        for (v, field) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(crate::config::InvalidField {
+                    field,
+                    expected: "a positive finite number",
+                });
+            }
+        }
+        let non_negative = [
+            (self.min_amplitude_v, "full.min_amplitude_v"),
+            (self.accel_noise_m_s2, "full.accel_noise_m_s2"),
+            (self.gain_drift_std, "full.gain_drift_std"),
+            (self.offset_uncertainty_v, "full.offset_uncertainty_v"),
+            (self.offset_walk_v, "full.offset_walk_v"),
+            (self.position_noise_m, "full.position_noise_m"),
+            (self.height_noise_m, "full.height_noise_m"),
+            (self.yaw_noise_rad, "full.yaw_noise_rad"),
+            (self.yaw_bias_gain_per_s, "full.yaw_bias_gain_per_s"),
+            (self.model_noise_ln, "full.model_noise_ln"),
+            (self.accel_bias_tau_s, "full.accel_bias_tau_s"),
+            (self.tilt_shrink_rad, "full.tilt_shrink_rad"),
+            (self.tilt_kp, "full.tilt_kp"),
+            (self.tilt_ki, "full.tilt_ki"),
+        ];
+        for (v, field) in non_negative {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(crate::config::InvalidField {
+                    field,
+                    expected: "a finite number >= 0",
+                });
+            }
+        }
+        // Learning delays may be infinite (never learn), not NaN or negative.
+        for (v, field) in [
+            (self.offset_learn_after_s, "full.offset_learn_after_s"),
+            (
+                self.accel_bias_min_average_s,
+                "full.accel_bias_min_average_s",
+            ),
+        ] {
+            if !(v >= 0.0) {
+                return Err(crate::config::InvalidField {
+                    field,
+                    expected: "a time >= 0 in s (inf: never)",
+                });
+            }
+        }
+        let finite = self
+            .mount_offset_m
+            .iter()
+            .chain(self.led_time_offset_s.iter());
+        if !finite.into_iter().all(|v| v.is_finite()) {
+            return Err(crate::config::InvalidField {
+                field: "full.mount_offset_m / full.led_time_offset_s",
+                expected: "finite values",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// The measurement time of each LED relative to its frame's timestamp, s, from one frame's slot
 /// end times, µs (time multiplexing: the middle of each LED's slot; zeros under frequency
 /// division): what [`FullConfig::led_time_offset_s`] is set to for a recording or a device.

@@ -131,16 +131,10 @@ fn positive(v: f32) -> bool {
     crate::quat::bits(v).wrapping_sub(1) < 0x7f80_0000
 }
 
-/// Microseconds to seconds (`d as f32 * 1e-6`; the 32-bit conversion when it fits, which is
-/// exact in both and cheaper on the MCU).
+/// Microseconds to seconds.
 #[inline(always)]
 fn us_to_s(d: u64) -> f32 {
-    let f = if d >> 32 == 0 {
-        (d as u32) as f32
-    } else {
-        d as f32
-    };
-    fmul(f, 1e-6)
+    fmul(d as f32, 1e-6)
 }
 
 const DIAG0: [f32; N] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-4, 1e-4, 1e-4];
@@ -935,7 +929,7 @@ fn sin_cos_small(d: f32) -> (f32, f32) {
 
 #[cfg(test)]
 mod tests {
-    use super::{max0, positive, rotate_cs, rotate_cs_twice, us_to_s};
+    use super::{max0, positive, rotate_cs, rotate_cs_twice};
 
     /// A million frames of heading kept by rotations alone (two per frame, the prediction's and
     /// the update's) and, as the EKF keeps it, as a wrapped f32 angle: both against the angle
@@ -1004,8 +998,6 @@ mod tests {
             assert_eq!(positive(v), v > 0.0, "{v:e}");
             let want = if v.is_nan() || v < 0.0 { 0.0 } else { v };
             assert_eq!(max0(v).to_bits(), want.to_bits(), "{v:e}");
-            let d = st >> (k % 64);
-            assert_eq!(us_to_s(d).to_bits(), (d as f32 * 1e-6).to_bits(), "{d}");
         }
     }
 }

@@ -106,12 +106,7 @@ impl Ekf {
                 P[r][i] = fadd(P[r][i], fmul(e.g, P[r][k]));
             }
         }
-        for r in 0..N {
-            P[r][r] = fadd(P[r][r], q[r]);
-            for c in (r + 1)..N {
-                P[c][r] = P[r][c];
-            }
-        }
+        add_noise_mirrored(P, q);
     }
 
     /// [`Ekf::propagate`] for any sparse `G` (two copies of P).
@@ -130,12 +125,7 @@ impl Ekf {
                 B[r][i] = fadd(B[r][i], fmul(e.g, A[r][k]));
             }
         }
-        for r in 0..N {
-            B[r][r] = fadd(B[r][r], q[r]);
-            for c in (r + 1)..N {
-                B[c][r] = B[r][c];
-            }
-        }
+        add_noise_mirrored(&mut B, q);
         self.P = B;
     }
 
@@ -271,6 +261,17 @@ impl Ekf {
             .max()
             .unwrap_or(0);
         top < 0x7f80_0000
+    }
+}
+
+/// The last step of both propagations: `diag(q)` added, the upper triangle mirrored below.
+#[inline(always)]
+fn add_noise_mirrored(P: &mut [[f32; N]; N], q: &[f32; N]) {
+    for r in 0..N {
+        P[r][r] = fadd(P[r][r], q[r]);
+        for c in (r + 1)..N {
+            P[c][r] = P[r][c];
+        }
     }
 }
 

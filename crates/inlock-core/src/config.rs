@@ -182,7 +182,11 @@ pub type OriginName = std::string::String;
 #[cfg(not(feature = "std"))]
 pub type OriginName = &'static str;
 
-fn check(ok: bool, field: &'static str, expected: &'static str) -> Result<(), InvalidField> {
+pub(crate) fn check(
+    ok: bool,
+    field: &'static str,
+    expected: &'static str,
+) -> Result<(), InvalidField> {
     if ok {
         Ok(())
     } else {
@@ -194,11 +198,11 @@ fn unit(x: f32) -> bool {
     (0.0..=1.0).contains(&x)
 }
 
-fn pos(x: f32) -> bool {
+pub(crate) fn pos(x: f32) -> bool {
     x > 0.0 && x.is_finite()
 }
 
-fn nonneg(x: f32) -> bool {
+pub(crate) fn nonneg(x: f32) -> bool {
     x >= 0.0 && x.is_finite()
 }
 

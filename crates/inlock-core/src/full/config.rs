@@ -131,7 +131,8 @@ impl FullConfig {
     /// non-negative as they must be: a NaN or infinite setting would reach the filter's
     /// arithmetic unchecked). Called by [`crate::Config::validate`].
     pub fn validate(&self) -> Result<(), crate::config::InvalidField> {
-        let positive = [
+        use crate::config::{check, nonneg, pos};
+        for (v, field) in [
             (self.gate_nis, "full.gate_nis"),
             (self.saturation_v, "full.saturation_v"),
             (self.gain_drift_tau_s, "full.gain_drift_tau_s"),
@@ -141,16 +142,10 @@ impl FullConfig {
             (self.max_dt_s, "full.max_dt_s"),
             (self.init_max_rms, "full.init_max_rms"),
             (self.init_velocity_sigma_m_s, "full.init_velocity_sigma_m_s"),
-        ];
-        for (v, field) in positive {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(crate::config::InvalidField {
-                    field,
-                    expected: "a positive finite number",
-                });
-            }
+        ] {
+            check(pos(v), field, "a positive finite number")?;
         }
-        let non_negative = [
+        for (v, field) in [
             (self.min_amplitude_v, "full.min_amplitude_v"),
             (self.accel_noise_m_s2, "full.accel_noise_m_s2"),
             (self.gain_drift_std, "full.gain_drift_std"),
@@ -165,14 +160,8 @@ impl FullConfig {
             (self.tilt_shrink_rad, "full.tilt_shrink_rad"),
             (self.tilt_kp, "full.tilt_kp"),
             (self.tilt_ki, "full.tilt_ki"),
-        ];
-        for (v, field) in non_negative {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(crate::config::InvalidField {
-                    field,
-                    expected: "a finite number >= 0",
-                });
-            }
+        ] {
+            check(nonneg(v), field, "a finite number >= 0")?;
         }
         // Learning delays may be infinite (never learn), not NaN or negative.
         for (v, field) in [
@@ -182,24 +171,16 @@ impl FullConfig {
                 "full.accel_bias_min_average_s",
             ),
         ] {
-            if !(v >= 0.0) {
-                return Err(crate::config::InvalidField {
-                    field,
-                    expected: "a time >= 0 in s (inf: never)",
-                });
-            }
+            check(v >= 0.0, field, "a time >= 0 in s (inf: never)")?;
         }
-        let finite = self
-            .mount_offset_m
-            .iter()
-            .chain(self.led_time_offset_s.iter());
-        if !finite.into_iter().all(|v| v.is_finite()) {
-            return Err(crate::config::InvalidField {
-                field: "full.mount_offset_m / full.led_time_offset_s",
-                expected: "finite values",
-            });
-        }
-        Ok(())
+        check(
+            self.mount_offset_m
+                .iter()
+                .chain(self.led_time_offset_s.iter())
+                .all(|v| v.is_finite()),
+            "full.mount_offset_m / full.led_time_offset_s",
+            "finite values",
+        )
     }
 }
 

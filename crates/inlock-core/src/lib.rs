@@ -26,6 +26,8 @@ pub mod model;
 pub mod paper;
 pub mod quat;
 pub mod solver;
+#[cfg(test)]
+mod testing;
 #[cfg(feature = "std")]
 pub mod toml_io;
 pub mod types;

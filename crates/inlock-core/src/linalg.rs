@@ -99,23 +99,14 @@ pub fn solve_spd<T: Real, const N: usize>(
 mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers in [-1, 1) (xorshift), no dependency.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-        }
-    }
+    use crate::testing::XorShift as Rng;
 
     /// `a = m mᵀ + n·I` (SPD, condition number modest) and `b = a x` for a known `x`.
     fn system<const N: usize>(rng: &mut Rng) -> ([[f64; N]; N], [f64; N], [f64; N]) {
         let mut m = [[0.0; N]; N];
         for r in m.iter_mut() {
             for v in r.iter_mut() {
-                *v = rng.next();
+                *v = rng.sym_f64();
             }
         }
         let mut a = [[0.0; N]; N];
@@ -125,7 +116,7 @@ mod tests {
             }
             a[i][i] += N as f64;
         }
-        let x: [f64; N] = core::array::from_fn(|_| rng.next());
+        let x: [f64; N] = core::array::from_fn(|_| rng.sym_f64());
         let b = core::array::from_fn(|i| (0..N).map(|k| a[i][k] * x[k]).sum());
         (a, b, x)
     }

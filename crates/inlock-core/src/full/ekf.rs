@@ -857,16 +857,7 @@ fn fixed_update(
 mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers in [-1, 1).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f32 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            ((self.0 >> 40) as f32 / (1u64 << 23) as f32) - 1.0
-        }
-    }
+    use crate::testing::XorShift as Rng;
 
     /// A covariance like the filter's: `L Lᵀ` with state scales from centimetres (position)
     /// to millivolts (offsets) and strong correlations; the offset rows uncoupled when `learnt`
@@ -878,7 +869,7 @@ mod tests {
             for j in 0..=i {
                 let coupled = learnt || (i < IO) == (j < IO);
                 if coupled {
-                    l[i][j] = f64::from(rng.next()) * f64::from(scale[i]);
+                    l[i][j] = f64::from(rng.sym_f32()) * f64::from(scale[i]);
                 }
             }
             l[i][i] = l[i][i].abs() + 0.05 * f64::from(scale[i]);
@@ -900,19 +891,19 @@ mod tests {
         for case in 0..4000 {
             let learnt = case % 4 != 0;
             let p = covariance(&mut rng, learnt);
-            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let x: [f32; N] = core::array::from_fn(|_| rng.sym_f32());
             let h = [
-                rng.next() * 3.0,
-                rng.next() * 3.0,
-                rng.next() * 5.0,
-                rng.next() * 0.3,
+                rng.sym_f32() * 3.0,
+                rng.sym_f32() * 3.0,
+                rng.sym_f32() * 5.0,
+                rng.sym_f32() * 0.3,
             ];
             let h_off = if learnt {
-                1.0 / (0.05 + rng.next().abs())
+                1.0 / (0.05 + rng.sym_f32().abs())
             } else {
                 0.0
             };
-            let nu = rng.next() * 0.05;
+            let nu = rng.sym_f32() * 0.05;
             let i_off = IO + case % 3;
             let mut a = Ekf { x, P: p };
             let mut b = a;
@@ -961,7 +952,7 @@ mod tests {
         let mut rng = Rng(0x005e_ed0f_b10c);
         for case in 0..500 {
             let p = covariance(&mut rng, case % 5 != 0);
-            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let x: [f32; N] = core::array::from_fn(|_| rng.sym_f32());
             let mut a = Ekf { x, P: p };
             let mut b = a;
             let mut blk = a.block();
@@ -969,14 +960,18 @@ mod tests {
             for k in 0..6 {
                 let before = b.x;
                 let h = [
-                    rng.next() * 3.0,
-                    rng.next() * 3.0,
-                    rng.next() * 5.0,
-                    rng.next() * 0.3,
+                    rng.sym_f32() * 3.0,
+                    rng.sym_f32() * 3.0,
+                    rng.sym_f32() * 5.0,
+                    rng.sym_f32() * 0.3,
                 ];
-                let h_off = if case % 5 != 0 { 2.0 + rng.next() } else { 0.0 };
+                let h_off = if case % 5 != 0 {
+                    2.0 + rng.sym_f32()
+                } else {
+                    0.0
+                };
                 let i_off = IO + k % 3;
-                let res = rng.next() * 0.05;
+                let res = rng.sym_f32() * 0.05;
                 // Odd rows give the innovation, even rows the residual at the opening state
                 // (the estimator's form), taken to the block's current state: checked against
                 // the same in f64.
@@ -1057,7 +1052,7 @@ mod tests {
         let (mut worst_block, mut worst_f32) = (0.0f64, 0.0f64);
         for case in 0..400 {
             let p = covariance(&mut rng, true);
-            let x: [f32; N] = core::array::from_fn(|_| rng.next());
+            let x: [f32; N] = core::array::from_fn(|_| rng.sym_f32());
             let mut a = Ekf { x, P: p };
             let mut b = a;
             let mut xe = x.map(f64::from);
@@ -1067,12 +1062,12 @@ mod tests {
             let mut blk = a.block();
             for k in 0..6 {
                 let h = [
-                    rng.next() * 3.0,
-                    rng.next() * 3.0,
-                    rng.next() * 5.0,
-                    rng.next() * 0.3,
+                    rng.sym_f32() * 3.0,
+                    rng.sym_f32() * 3.0,
+                    rng.sym_f32() * 5.0,
+                    rng.sym_f32() * 0.3,
                 ];
-                let h_off = 2.0 + rng.next();
+                let h_off = 2.0 + rng.sym_f32();
                 // Row 2 on x's index as its "offset": the block form refuses it.
                 let i_off = if k == 2 { IX } else { IO + k % 3 };
                 let mut row = [0.0f64; N];
@@ -1081,7 +1076,7 @@ mod tests {
                 }
                 row[IC] = 1.0;
                 row[i_off] += f64::from(h_off);
-                let res = rng.next() * 0.05;
+                let res = rng.sym_f32() * 0.05;
                 // The exact innovation at the exact state.
                 let nu_e = f64::from(res)
                     - (0..N)
@@ -1149,15 +1144,15 @@ mod tests {
         };
         for case in 0..500 {
             let p = covariance(&mut rng, case % 2 == 0);
-            let q: [f32; N] = core::array::from_fn(|_| 1e-6 * rng.next().abs());
+            let q: [f32; N] = core::array::from_fn(|_| 1e-6 * rng.sym_f32().abs());
             // The estimator's transition, and one that needs the dense form (row IPSI is
             // written and read).
             let filter = [
-                ge(IX, IPSI, rng.next() * 0.02),
-                ge(IX, IV, rng.next() * 0.03),
-                ge(IY, IPSI, rng.next() * 0.02),
-                ge(IY, IV, rng.next() * 0.03),
-                ge(IZ, IV, rng.next() * 0.01),
+                ge(IX, IPSI, rng.sym_f32() * 0.02),
+                ge(IX, IV, rng.sym_f32() * 0.03),
+                ge(IY, IPSI, rng.sym_f32() * 0.02),
+                ge(IY, IV, rng.sym_f32() * 0.03),
+                ge(IZ, IV, rng.sym_f32() * 0.01),
                 ge(IC, IC, -0.001),
             ];
             let other = [ge(IX, IPSI, 0.01), ge(IPSI, IV, 0.02), ge(IV, IX, 0.5)];

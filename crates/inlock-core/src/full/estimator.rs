@@ -938,14 +938,12 @@ mod tests {
     #[test]
     fn heading_kept_by_rotations_does_not_drift() {
         use super::wrap;
-        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15u64);
         let (mut cs, mut x, mut psi) = ([1.0f32, 0.0], 0.0f32, 0.0f64);
         let (mut worst_cs, mut worst_x, mut worst_apart) = (0.0f64, 0.0f64, 0.0f64);
         let err = |e: f64| libm::remainder(e, 2.0 * core::f64::consts::PI).abs();
         for k in 0..1_000_000 {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
+            let st = rng.next_u64();
             // Turning at up to ±2 rad/s over 30 ms frames (half steps ±0.03 rad), a small
             // correction after each; a steady 1 rad/s turn on top, so the angle wraps often.
             let half = ((st & 0xffff) as f32 / 32768.0 - 1.0) * 0.03 + 0.015;
@@ -976,7 +974,7 @@ mod tests {
     /// a million random bit patterns.
     #[test]
     fn integer_compares_are_the_float_ones() {
-        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15u64);
         let specials = [
             0.0f32,
             -0.0,
@@ -988,9 +986,7 @@ mod tests {
             -f32::NAN,
         ];
         for k in 0..1_000_000 {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
+            let st = rng.next_u64();
             let v = specials
                 .get(k)
                 .copied()

@@ -675,11 +675,9 @@ mod approx_tests {
 
     #[test]
     fn rotation32_is_rotation() {
-        let mut st = 0x2545_f491_4f6c_dd1du64;
+        let mut rng = crate::testing::XorShift(0x2545_f491_4f6c_dd1du64);
         for k in 0..200_000 {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
+            let st = rng.next_u64();
             // Unit and non-unit quaternions, exact zeros among the components.
             let c =
                 |s: u64| ((s & 0xffff) as f32 / 32768.0 - 1.0) * if k % 7 == 0 { 0.0 } else { 1.0 };
@@ -694,13 +692,8 @@ mod approx_tests {
     #[test]
     fn fmul_is_the_ieee_product() {
         // xorshift: deterministic pseudo-random bit patterns over every exponent.
-        let mut st = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
-            st
-        };
+        let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15u64);
+        let mut next = || rng.next_u64();
         let check = |a: f32, b: f32| {
             let (got, want) = (fmul(a, b), a * b);
             assert!(
@@ -756,13 +749,8 @@ mod approx_tests {
 
     #[test]
     fn fadd_is_the_ieee_sum() {
-        let mut st = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
-            st
-        };
+        let mut rng = crate::testing::XorShift(0x2545_f491_4f6c_dd1du64);
+        let mut next = || rng.next_u64();
         let check = |a: f32, b: f32| {
             for (got, want) in [(fadd(a, b), a + b), (fsub(a, b), a - b)] {
                 assert!(

@@ -12,20 +12,7 @@ use super::tilt::{TiltFilter, TiltGains, tilt_quaternion};
 use super::{FullConfig, FullEstimator, ModelCalibration};
 use crate::types::{ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let u1 = self.next().max(1e-300);
-        let u2 = self.next();
-        libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(2.0 * core::f64::consts::PI * u2)
-    }
-}
+use crate::testing::XorShift as Rng;
 
 fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
     [
@@ -617,7 +604,7 @@ fn noisy_frame(
     truth: &ModelParams,
     cal: &ModelCalibration,
     pose: [f32; 4],
-    rnd: &mut impl FnMut() -> f32,
+    rng: &mut Rng,
 ) -> Option<Meas> {
     let [x, y, z, yaw] = pose;
     let q = [libm::cosf(yaw / 2.0), 0.0, 0.0, libm::sinf(yaw / 2.0)];
@@ -625,7 +612,7 @@ fn noisy_frame(
     let mut m = Meas::default();
     for j in 0..PD_COUNT {
         for i in 0..2 {
-            let v = amp[j][i] * (1.0 + 0.01 * (rnd() * 2.0 - 1.0) * 1.7);
+            let v = amp[j][i] * (1.0 + 0.01 * (rng.unit_f32() * 2.0 - 1.0) * 1.7);
             m.v[j][i] = v - cal.params.offset_v[j][i];
             m.var[j][i] = 0.01 * 0.01;
         }
@@ -676,21 +663,15 @@ fn successive_halving_finds_the_exhaustive_multistarts_solution() {
     };
     let (mut found, mut cases) = (0, 0);
     for seed in [0x5eed_1234_abcd_0042u64, 0x0dd_ba11_cafe_f00d] {
-        let mut st = seed;
-        let mut rnd = || {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
-            (st >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = Rng(seed);
         for _ in 0..150 {
             let pose = [
-                rnd() * 2.0 - 1.0,
-                rnd() * 2.0 - 1.0,
-                -1.5 - 1.5 * rnd(),
-                (rnd() * 2.0 - 1.0) * core::f32::consts::PI,
+                rng.unit_f32() * 2.0 - 1.0,
+                rng.unit_f32() * 2.0 - 1.0,
+                -1.5 - 1.5 * rng.unit_f32(),
+                (rng.unit_f32() * 2.0 - 1.0) * core::f32::consts::PI,
             ];
-            let Some(m) = noisy_frame(&truth, &cal, pose, &mut rnd) else {
+            let Some(m) = noisy_frame(&truth, &cal, pose, &mut rng) else {
                 continue;
             };
             if !exhaustive(&m).is_some_and(|(p, _)| near(p, pose)) {
@@ -709,15 +690,9 @@ fn successive_halving_finds_the_exhaustive_multistarts_solution() {
     assert_eq!(found, cases);
     // The pose where the cheapest three after four iterations are all wrong.
     let hard = [-0.914f32, -0.950, -1.502, -2.302];
-    let mut st = 0x0123_4567_89ab_cdefu64;
-    let mut rnd = || {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        (st >> 40) as f32 / (1u64 << 24) as f32
-    };
+    let mut rng = Rng(0x0123_4567_89ab_cdef);
     for draw in 0..50 {
-        let m = noisy_frame(&truth, &cal, hard, &mut rnd).expect("visible");
+        let m = noisy_frame(&truth, &cal, hard, &mut rng).expect("visible");
         let r = multistart(&pre, &m, &tilt, accept);
         assert!(
             r.is_some_and(|(p, rms)| near(p, hard) && rms <= accept),
@@ -820,19 +795,19 @@ fn garbage_never_poisons_the_state() {
     let mut rng = Rng(99);
     let vals = [f32::NAN, f32::INFINITY, -1.0, 0.0, 3.3, 1e-30, 1e30, 0.5];
     for k in 0..3000u64 {
-        let pick = |rng: &mut Rng| vals[(rng.next() * vals.len() as f64) as usize % vals.len()];
+        let pick = |rng: &mut Rng| vals[(rng.unit_f64() * vals.len() as f64) as usize % vals.len()];
         if k % 3 == 0 {
             let mut a = [[0.0f32; MAX_LEDS]; PD_COUNT];
             for row in a.iter_mut() {
                 for v in row.iter_mut() {
-                    *v = if rng.next() < 0.5 {
+                    *v = if rng.unit_f64() < 0.5 {
                         pick(&mut rng)
                     } else {
-                        (rng.next() * 3.0) as f32
+                        (rng.unit_f64() * 3.0) as f32
                     };
                 }
             }
-            let t = if rng.next() < 0.05 {
+            let t = if rng.unit_f64() < 0.05 {
                 k * 100
             } else {
                 k * 10_000
@@ -840,7 +815,7 @@ fn garbage_never_poisons_the_state() {
             let e = est.push_optical(&OpticalFrame {
                 t_us: t,
                 amplitude_v: a,
-                led_count: if rng.next() < 0.5 { 2 } else { 3 },
+                led_count: if rng.unit_f64() < 0.5 { 2 } else { 3 },
             });
             for v in e
                 .position_m
@@ -851,8 +826,8 @@ fn garbage_never_poisons_the_state() {
                 assert!(v.is_finite(), "{e:?}");
             }
         } else {
-            let g = [pick(&mut rng), (rng.next() - 0.5) as f32, 0.0];
-            let a = [(rng.next() - 0.5) as f32, pick(&mut rng), 9.8];
+            let g = [pick(&mut rng), (rng.unit_f64() - 0.5) as f32, 0.0];
+            let a = [(rng.unit_f64() - 0.5) as f32, pick(&mut rng), 9.8];
             let _ = est.push_imu(&ImuSample {
                 t_us: k * 10_000,
                 gyro_rad_s: g,

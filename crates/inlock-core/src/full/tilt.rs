@@ -279,7 +279,7 @@ mod tests {
 
     #[test]
     fn clamp_sym_is_clamp() {
-        let mut st = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15u64);
         let specials = [
             0.0f32,
             -0.0,
@@ -291,9 +291,7 @@ mod tests {
             f32::NAN,
         ];
         for k in 0..1_000_000 {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
+            let st = rng.next_u64();
             let v = if k < specials.len() {
                 specials[k]
             } else {

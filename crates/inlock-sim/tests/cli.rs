@@ -22,6 +22,26 @@ fn sim(args: &[&str], dir: &Path) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// `inlock-sim eval REC --mode MODE --calibration CAL --json` in `dir`: the (x, y) RMSE, m.
+fn eval_rmse(rec: &str, mode: &str, calibration: &str, dir: &Path) -> (f64, f64) {
+    let json = sim(
+        &[
+            "eval",
+            rec,
+            "--mode",
+            mode,
+            "--calibration",
+            calibration,
+            "--json",
+        ],
+        dir,
+    );
+    let v: serde_json::Value = serde_json::from_str(&json).expect("json");
+    let x = v["x"]["rmse_m"].as_f64().expect("x rmse");
+    let y = v["y"]["rmse_m"].as_f64().expect("y rmse");
+    (x, y)
+}
+
 #[test]
 fn run_calibrate_eval_round_trip() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -145,22 +165,8 @@ fn eval_paper_and_full_on_the_same_recording() {
         ],
         d,
     );
-    let score = |mode: &str| -> f64 {
-        let json = sim(
-            &[
-                "eval",
-                "eval.mcap",
-                "--mode",
-                mode,
-                "--calibration",
-                "both.toml",
-                "--json",
-            ],
-            d,
-        );
-        let v: serde_json::Value = serde_json::from_str(&json).expect("json");
-        let x = v["x"]["rmse_m"].as_f64().expect("x rmse");
-        let y = v["y"]["rmse_m"].as_f64().expect("y rmse");
+    let score = |mode: &str| {
+        let (x, y) = eval_rmse("eval.mcap", mode, "both.toml", d);
         x.hypot(y)
     };
     let (paper, full) = (score("paper"), score("full"));
@@ -227,21 +233,7 @@ fn calibrate_model_from_a_recording() {
         }
     }
     run("default.toml", "6", "30", "eval.mcap");
-    let json = sim(
-        &[
-            "eval",
-            "eval.mcap",
-            "--mode",
-            "full",
-            "--calibration",
-            "model.toml",
-            "--json",
-        ],
-        d,
-    );
-    let v: serde_json::Value = serde_json::from_str(&json).expect("json");
-    let x = v["x"]["rmse_m"].as_f64().expect("x rmse");
-    let y = v["y"]["rmse_m"].as_f64().expect("y rmse");
+    let (x, y) = eval_rmse("eval.mcap", "full", "model.toml", d);
     // Full mode reaches ~1 cm with a model calibrated this way (README); 3 cm is paper mode's
     // level, so a model that does not fit the beacon fails here.
     assert!(

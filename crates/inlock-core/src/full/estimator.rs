@@ -9,7 +9,7 @@ use super::ekf::{Ekf, GEntry, IC, IO, IPSI, IV, IX, IY, IZ, N, Update};
 use super::model::{clamp_sym, dot32, fadd, fmul, fsub, rotation32};
 use super::solve::{Meas, Pre, compose, eval_all, multistart, wrap};
 use super::tilt::{TiltFilter, TiltGains, tilt_quaternion};
-use crate::quat::{finite, ge, gt};
+use crate::quat::{finite, ge, gt, gt_finite};
 use crate::types::{
     Estimate, Health, ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT, RowStatus, UpdateReport,
     UpdateRow, UpdateRowKind,
@@ -123,12 +123,6 @@ fn max0(v: f32) -> f32 {
     } else {
         v
     }
-}
-
-/// `v > 0` (+inf included, NaN not) by an integer compare.
-#[inline(always)]
-fn positive(v: f32) -> bool {
-    crate::quat::bits(v).wrapping_sub(1) < 0x7f80_0000
 }
 
 /// Microseconds to seconds.
@@ -333,7 +327,7 @@ impl FullEstimator {
         let (mut cx, mut cy) = (u[0], u[1]);
         // Scale t² / (t² + t0²).
         let t2 = fadd(fmul(cx, cx), fmul(cy, cy));
-        if positive(self.cfg.tilt_shrink_rad) {
+        if gt_finite(self.cfg.tilt_shrink_rad, 0.0) {
             let k = t2 / fadd(t2, self.k.tilt_shrink2);
             cx = fmul(cx, k);
             cy = fmul(cy, k);
@@ -442,7 +436,7 @@ impl FullEstimator {
 
     fn predict(&mut self, dt: f32) {
         let x = &mut self.ekf.x;
-        let imu_seen = positive(self.imu_dt_accum_s);
+        let imu_seen = gt_finite(self.imu_dt_accum_s, 0.0);
         let dpsi = if imu_seen {
             fsub(
                 self.yaw_accum_rad,
@@ -571,11 +565,10 @@ impl FullEstimator {
                 for i in 0..self.pre.n_leds {
                     let var = m.var[j][i];
                     let kind = UpdateRowKind::LnAmplitude { led: i as u8 };
-                    if !positive(var) {
-                        // Zero: not measured. NaN (only from non-finite noise settings): as the
-                        // update would have judged it, degenerate.
-                        let nan = crate::quat::bits(var) & 0x7fff_ffff > 0x7f80_0000;
-                        let status = if nan {
+                    if !gt_finite(var, 0.0) {
+                        // Zero: not measured. Not finite (only from non-finite noise settings,
+                        // which validation refuses): as the update would judge it, degenerate.
+                        let status = if !finite(var) {
                             health.insert(Health::REJECT_DEGENERATE);
                             RowStatus::Invalid
                         } else {
@@ -646,7 +639,7 @@ impl FullEstimator {
         self.cs = rotate_cs(self.cs, dpsi);
         // Integral loop: a persistent heading correction is a yaw-rate bias (rad per frame over
         // the frame's duration, scaled by the loop gain).
-        if positive(self.last_dt_s) && used > 0 {
+        if gt_finite(self.last_dt_s, 0.0) && used > 0 {
             let b = fsub(
                 self.yaw_bias_rad_s,
                 fmul(self.cfg.yaw_bias_gain_per_s, dpsi),
@@ -692,7 +685,12 @@ impl FullEstimator {
         };
         self.frame_tilt_r = rotation32(self.frame_tilt_q);
         let m = self.measurements(f, &mut health);
-        let valid = m.var.iter().flatten().filter(|v| positive(**v)).count();
+        let valid = m
+            .var
+            .iter()
+            .flatten()
+            .filter(|v| gt_finite(**v, 0.0))
+            .count();
         if !self.initialised {
             self.yaw_accum_rad = 0.0;
             self.imu_dt_accum_s = 0.0;
@@ -728,7 +726,7 @@ impl FullEstimator {
             } else {
                 self.bad_frames = 0;
             }
-            if positive(dt) {
+            if gt_finite(dt, 0.0) {
                 let a = fsub(self.ekf.x[IV], vx_before) / dt;
                 self.fwd_accel_m_s2 =
                     fadd(fmul(0.8, self.fwd_accel_m_s2), fmul(0.2, clamp_sym(a, 3.0)));
@@ -879,8 +877,7 @@ fn push_row(
 /// Products and sums by the inlined IEEE operations (the same bits as the plain expressions).
 fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
     let (sd, cd) = sin_cos_small(d);
-    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
-    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
+    let [c, s] = turn(cs, sd, cd);
     renormalise_cs(c, s)
 }
 
@@ -893,11 +890,18 @@ fn rotate_cs(cs: [f32; 2], d: f32) -> [f32; 2] {
 /// million steps in the unit test), against the heading's 6e-3 rad noise.
 fn rotate_cs_twice(cs: [f32; 2], d: f32) -> ([f32; 2], [f32; 2]) {
     let (sd, cd) = sin_cos_small(d);
-    let c = fsub(fmul(cs[0], cd), fmul(cs[1], sd));
-    let s = fadd(fmul(cs[1], cd), fmul(cs[0], sd));
-    let c2 = fsub(fmul(c, cd), fmul(s, sd));
-    let s2 = fadd(fmul(s, cd), fmul(c, sd));
-    ([c, s], renormalise_cs(c2, s2))
+    let mid = turn(cs, sd, cd);
+    let [c2, s2] = turn(mid, sd, cd);
+    (mid, renormalise_cs(c2, s2))
+}
+
+/// `(cos, sin)` turned by the angle whose sine and cosine are `(sd, cd)`.
+#[inline(always)]
+fn turn(cs: [f32; 2], sd: f32, cd: f32) -> [f32; 2] {
+    [
+        fsub(fmul(cs[0], cd), fmul(cs[1], sd)),
+        fadd(fmul(cs[1], cd), fmul(cs[0], sd)),
+    ]
 }
 
 /// `(c, s) (3 - c² - s²) / 2`: one Newton step toward unit norm.
@@ -929,7 +933,7 @@ fn sin_cos_small(d: f32) -> (f32, f32) {
 
 #[cfg(test)]
 mod tests {
-    use super::{max0, positive, rotate_cs, rotate_cs_twice};
+    use super::{max0, rotate_cs, rotate_cs_twice};
 
     /// A million frames of heading kept by rotations alone (two per frame, the prediction's and
     /// the update's) and, as the EKF keeps it, as a wrapped f32 angle: both against the angle
@@ -970,10 +974,10 @@ mod tests {
         assert!(worst_apart < 2e-4, "{worst_apart}");
     }
 
-    /// The integer forms against the float expressions they replace, on every special value and
-    /// a million random bit patterns.
+    /// `max0` against libm's `fmaxf(v, 0)`, on every special value and a million random bit
+    /// patterns.
     #[test]
-    fn integer_compares_are_the_float_ones() {
+    fn max0_is_fmaxf_with_zero() {
         let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15u64);
         let specials = [
             0.0f32,
@@ -991,7 +995,6 @@ mod tests {
                 .get(k)
                 .copied()
                 .unwrap_or(f32::from_bits(st as u32));
-            assert_eq!(positive(v), v > 0.0, "{v:e}");
             let want = if v.is_nan() || v < 0.0 { 0.0 } else { v };
             assert_eq!(max0(v).to_bits(), want.to_bits(), "{v:e}");
         }

@@ -126,10 +126,7 @@ impl TiltFilter {
                 fsub(accel[1], self.accel_bias_m_s2[1]),
                 accel[2],
             ];
-            let f2 = dot32(f, f);
-            let (lo2, hi2) = self.gate_f2;
-            if gt(f2, lo2)
-                && gt(hi2, f2)
+            if self.passes_gate(dot32(f, f), 1.0)
                 && let Some(m) = normalise(f)
             {
                 self.up_body = m;
@@ -172,6 +169,13 @@ impl TiltFilter {
         }
     }
 
+    /// `|f|²` of a sum of `n` specific forces within the gate (`n2 = n²`): the mean's norm within
+    /// `accel_gate_m_s2` of g, without a square root.
+    fn passes_gate(&self, f2: f32, n2: f32) -> bool {
+        let (lo2, hi2) = self.gate_f2;
+        gt(f2, fmul(n2, lo2)) && gt(fmul(n2, hi2), f2)
+    }
+
     /// Time the accelerometer samples waiting for [`TiltFilter::correct`] span, s.
     pub fn pending_s(&self) -> f32 {
         self.pending.dt_s
@@ -207,11 +211,7 @@ impl TiltFilter {
             fsub(p.accel[2], fmul(n, kin_accel[2])),
         ];
         // Gate on |f|² (no square root for rejected frames).
-        let f2 = dot32(f, f);
-        let n2 = fmul(n, n);
-        let (lo2, hi2) = self.gate_f2;
-        if gt(f2, fmul(n2, lo2))
-            && gt(fmul(n2, hi2), f2)
+        if self.passes_gate(dot32(f, f), fmul(n, n))
             && let Some(m) = normalise(f)
         {
             // e = m × u rotates u toward m (u × (m × u) is m's part orthogonal to u). One

@@ -124,7 +124,6 @@ fn cost_and_normal(
     m: &Meas,
     p: &[f32; 4],
     tilt: &[[f32; 3]; 3],
-    want_normal: bool,
     a: &mut [[f32; 4]; 4],
     g: &mut [f32; 4],
 ) -> Option<(f32, u32)> {
@@ -140,10 +139,8 @@ fn cost_and_normal(
     );
     let mut cost = 0.0f32;
     let mut n = 0u32;
-    if want_normal {
-        *a = [[0.0; 4]; 4];
-        *g = [0.0; 4];
-    }
+    *a = [[0.0; 4]; 4];
+    *g = [0.0; 4];
     for j in 0..PD_COUNT {
         for i in 0..pre.n_leds {
             let var = m.var[j][i];
@@ -163,24 +160,20 @@ fn cost_and_normal(
             let wres = fmul(iv, res);
             cost = fadd(cost, fmul(wres, res));
             n += 1;
-            if want_normal {
-                let row = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
-                for u in 0..4 {
-                    g[u] = fadd(g[u], fmul(row[u], wres));
-                    let wu = fmul(iv, row[u]);
-                    // The upper triangle; mirrored below.
-                    for v in u..4 {
-                        a[u][v] = fadd(a[u][v], fmul(wu, row[v]));
-                    }
+            let row = [cj.d_pos[0], cj.d_pos[1], cj.d_pos[2], cj.d_yaw];
+            for u in 0..4 {
+                g[u] = fadd(g[u], fmul(row[u], wres));
+                let wu = fmul(iv, row[u]);
+                // The upper triangle; mirrored below.
+                for v in u..4 {
+                    a[u][v] = fadd(a[u][v], fmul(wu, row[v]));
                 }
             }
         }
     }
-    if want_normal {
-        for u in 0..4 {
-            for v in 0..u {
-                a[u][v] = a[v][u];
-            }
+    for u in 0..4 {
+        for v in 0..u {
+            a[u][v] = a[v][u];
         }
     }
     if crate::quat::finite(cost) {
@@ -287,7 +280,7 @@ impl Lm {
     pub fn new(pre: &Pre, m: &Meas, tilt: &[[f32; 3]; 3], start: [f32; 4]) -> Option<Self> {
         let mut a = [[0.0; 4]; 4];
         let mut g = [0.0; 4];
-        let (cost, n) = cost_and_normal(pre, m, &start, tilt, true, &mut a, &mut g)?;
+        let (cost, n) = cost_and_normal(pre, m, &start, tilt, &mut a, &mut g)?;
         Some(Lm {
             p: start,
             cost,
@@ -328,7 +321,7 @@ impl Lm {
             trial[1] = trial[1].clamp(-10.0, 10.0);
             // The trial with its normal equations: kept when accepted (one evaluation per
             // iteration).
-            match cost_and_normal(pre, m, &trial, tilt, true, &mut trial_a, &mut trial_g) {
+            match cost_and_normal(pre, m, &trial, tilt, &mut trial_a, &mut trial_g) {
                 Some((c, _)) if c < self.cost => {
                     // Converged: the accepted step gained less than 0.1 % of the cost (the
                     // minimum's own value is the noise's chi², so this is far below its spread)

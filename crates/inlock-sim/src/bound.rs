@@ -24,7 +24,9 @@
 //!   forgotten long before the warm-up ends.
 //! - **Measurements**: every LED at its own sample time (the middle of its slot under time
 //!   multiplexing), every photodiode: amplitude `e^c A(pose) + o` with the twin's noise, variance
-//!   `(proportional · e^c A)² + additive² + LSB²/12`, occluded channels attenuated as the twin
+//!   `(proportional · e^c A)² + additive² + ambient² + LSB²/12` (ambient: the shot noise of the
+//!   room's light on one quadrature of the demodulator plus each in-band interfering tone's mean
+//!   power, [`ambient_noise_v`]), occluded channels attenuated as the twin
 //!   does (runs simulated here only: a recording does not say when), and the ADC's clipping at
 //!   0 and full scale as censoring (Tobit information). `A` is the twin's own amplitude function
 //!   ([`crate::optics::Optics::amplitudes`]), differentiated by central differences in f64, so
@@ -137,6 +139,8 @@ pub struct DeclaredModel {
     pub offset_mean_v: f64,
     /// Additive amplitude noise, V.
     pub additive_noise_v: f64,
+    /// Ambient light's noise per LED's channel, V ([`ambient_noise_v`]).
+    pub ambient_noise_v: [f64; MAX_LEDS],
     /// Proportional amplitude noise (fraction).
     pub proportional_noise: f64,
     /// ADC step, V (0: no quantisation).
@@ -187,6 +191,7 @@ impl DeclaredModel {
             prior_speed_m_s: f64::from(full.init_velocity_sigma_m_s),
             offset_mean_v: o.ambient_offset_v,
             additive_noise_v: o.additive_noise_v,
+            ambient_noise_v: ambient_noise_v(sc),
             proportional_noise: o.proportional_noise,
             adc_lsb_v: if o.adc_bits > 0 {
                 o.adc_full_scale_v / ((1u64 << o.adc_bits) - 1) as f64
@@ -244,7 +249,7 @@ impl DeclaredModel {
              offsets walk {:.3e} V/√s (full mode's); heading walk {:.3e} rad/√s ({}), \
              its bias walks {:.3e} rad/s/√s, gain drift {:.3} over {:.1} s (the twin's)\n\
              priors: offsets {:.3e} V, gyroscope bias {:.3e} rad/s and scale {:.3e}, speed {:.2} m/s; pose diffuse\n\
-             measurements: every LED and photodiode, noise {:.3e} V + {:.3e} × amplitude, ADC step {:.3e} V \
+             measurements: every LED and photodiode, noise {:.3e} V + {:.3e} × amplitude, ambient light {} V, ADC step {:.3e} V \
              (censored at 0 and {:.2} V); roll, pitch and the amplitude model known\n",
             self.position_noise_m,
             self.height_noise_m,
@@ -264,10 +269,45 @@ impl DeclaredModel {
             self.prior_speed_m_s,
             self.additive_noise_v,
             self.proportional_noise,
+            self.ambient_noise_v
+                .iter()
+                .map(|v| format!("{v:.3e}"))
+                .collect::<Vec<_>>()
+                .join(" / "),
             self.adc_lsb_v,
             self.adc_full_scale_v,
         )
     }
+}
+
+/// Ambient light's noise on each LED's demodulated amplitude, V (0 without ambient light or front
+/// end): the twin adds the shot noise and the interfering tones to the beacon's phasor before
+/// taking its magnitude ([`crate::optics::ambient`]); to first order in their size the magnitude
+/// moves by their in-phase part, the shot noise of one quadrature plus `a cos ψ` of a tone of
+/// amplitude `a` (after the receiver's window average), whose mean power is `a² / 2` (the beat's
+/// phase runs through every value over a run; a beat the frame rate aliases to DC is a constant
+/// offset instead, which this treats as noise).
+pub fn ambient_noise_v(sc: &Scenario) -> [f64; MAX_LEDS] {
+    let mut out = [0.0; MAX_LEDS];
+    let (Some(a), Some(fe)) = (&sc.ambient, &sc.receiver.front_end) else {
+        return out;
+    };
+    let carriers: Vec<f64> = Optics::new(sc)
+        .leds
+        .iter()
+        .map(|l| l.frequency_hz)
+        .collect();
+    // The tones' phases are not used here: any generator will do.
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let ambient = crate::optics::ambient::Ambient::new(a, fe, &carriers, &mut rng);
+    for (o, tones) in out.iter_mut().zip(&ambient.tones) {
+        let tone_power: f64 = tones
+            .iter()
+            .map(|t| 0.5 * (t.amplitude_v * t.window_gain).powi(2))
+            .sum();
+        *o = (ambient.shot_noise_v * ambient.shot_noise_v + tone_power).sqrt();
+    }
+    out
 }
 
 /// An optical frame's timing: its timestamp and each LED's sample time, µs.
@@ -550,7 +590,10 @@ fn measurement_information(
         };
         let a = k * a0[j][led];
         let mean = a + m.offset_mean_v;
-        let r = pn2 * a * a + m.additive_noise_v * m.additive_noise_v + quant;
+        let r = pn2 * a * a
+            + m.additive_noise_v * m.additive_noise_v
+            + m.ambient_noise_v[led] * m.ambient_noise_v[led]
+            + quant;
         if !(r > 0.0 && mean.is_finite()) {
             continue;
         }

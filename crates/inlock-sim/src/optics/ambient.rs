@@ -11,11 +11,21 @@
 //! shifts it to `|f - fc|` where its low-pass passes `1 / sqrt(1 + (|f - fc| / f_lp)²)`. The
 //! demodulator measures the magnitude of the sum of the beacon's phasor and these tones, so an
 //! interferer beats at `|f - fc|`.
+//!
+//! The receiver does not read that magnitude at one instant: its slot reading is the mean of
+//! [`WINDOW`] consecutive ADC samples at [`SAMPLE_RATE_HZ`] (the firmware's envelope window,
+//! `inlock_fw_logic::envelope`). A beat of frequency `f` averaged over those samples is its value
+//! at the window's middle times the Dirichlet kernel `D(f) = sin(π f K / fs) / (K sin(π f / fs))`
+//! ([`window_gain`]): the ADC's sampling aliases it, and the average suppresses it unless the alias
+//! falls near DC. The shot noise, correlated over the demodulator's time constant (several
+//! milliseconds against the 2 ms window), is taken as one sample's.
 
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::scenario::{AmbientCfg, FrontEndCfg};
+use inlock_fw_logic::app::SAMPLE_RATE_HZ;
+use inlock_fw_logic::envelope::WINDOW;
 
 /// Elementary charge, C.
 const Q_E: f64 = 1.602_176_634e-19;
@@ -27,6 +37,8 @@ pub struct Tone {
     pub amplitude_v: f64,
     /// Beat frequency `f - fc`, Hz.
     pub beat_hz: f64,
+    /// What the receiver's window average leaves of it ([`window_gain`], signed).
+    pub window_gain: f64,
     /// Phase at t = 0 per photodiode, rad (drawn per run).
     pub phase_rad: [f64; 3],
 }
@@ -47,6 +59,30 @@ pub fn bandpass_gain(f: f64, fc: f64, q: f64) -> f64 {
     }
     let x = q * (f / fc - fc / f);
     1.0 / (1.0 + x * x).sqrt()
+}
+
+/// The mean of `samples` consecutive samples at `rate_hz` of a tone at `f` Hz, centred on an
+/// instant, over the tone's value at that instant: `sin(π f K / fs) / (K sin(π f / fs))`; at the
+/// multiples of `fs` (aliased to DC) its limit `±1`.
+pub fn dirichlet_gain(f: f64, samples: usize, rate_hz: f64) -> f64 {
+    let k = samples.max(1) as f64;
+    let x = std::f64::consts::PI * f / rate_hz;
+    let den = k * x.sin();
+    if den.abs() < 1e-12 * k {
+        // x = mπ: every sample sees the same phase up to (-1)^m per step.
+        let m = (x / std::f64::consts::PI).round() as i64;
+        return if (m * (samples.max(1) as i64 - 1)) % 2 == 0 {
+            1.0
+        } else {
+            -1.0
+        };
+    }
+    (k * x).sin() / den
+}
+
+/// What the receiver's envelope window leaves of a beat at `beat_hz` (see the module doc).
+pub fn window_gain(beat_hz: f64) -> f64 {
+    dirichlet_gain(beat_hz, WINDOW, f64::from(SAMPLE_RATE_HZ))
 }
 
 /// First-order low-pass magnitude at `f` for corner `fc`.
@@ -95,6 +131,7 @@ impl Ambient {
                         Tone {
                             amplitude_v: amp,
                             beat_hz: beat,
+                            window_gain: window_gain(beat),
                             phase_rad: ph,
                         }
                     })
@@ -107,16 +144,17 @@ impl Ambient {
         }
     }
 
-    /// The demodulated amplitude of LED `led` at photodiode `pd` at time `t_s`, from the
-    /// beacon's amplitude `v`: the magnitude of the beacon's phasor plus the tones plus shot
-    /// noise on both quadratures.
+    /// The amplitude the receiver reads for LED `led` at photodiode `pd` in a window centred at
+    /// `t_s`, from the beacon's amplitude `v`: the magnitude of the beacon's phasor plus the
+    /// tones (window-averaged) plus shot noise on both quadratures.
     pub fn demodulate(&self, v: f64, pd: usize, led: usize, t_s: f64, rng: &mut ChaCha8Rng) -> f64 {
         let (mut re, mut im) = (v, 0.0);
         if let Some(tones) = self.tones.get(led) {
             for t in tones {
                 let psi = std::f64::consts::TAU * t.beat_hz * t_s + t.phase_rad[pd];
-                re += t.amplitude_v * psi.cos();
-                im += t.amplitude_v * psi.sin();
+                let a = t.amplitude_v * t.window_gain;
+                re += a * psi.cos();
+                im += a * psi.sin();
             }
         }
         if self.shot_noise_v > 0.0 {
@@ -139,5 +177,29 @@ mod tests {
         // 100 Hz mains flicker against a 5 kHz carrier: Q (f/fc - fc/f) ~ 250.
         assert!(bandpass_gain(100.0, 5000.0, 5.0) < 0.005);
         assert!((lowpass_gain(30.0, 30.0) - 0.5f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_window_gain_is_the_mean_of_the_samples() {
+        // Direct mean of K samples of cos(2π f t) centred on t = 0 against the kernel, at beats
+        // between, on and near the aliases of the sample rate.
+        for f in [
+            0.0, 100.0, 900.0, 4_900.0, 8_000.0, 12_000.0, 23_000.0, 35_000.0,
+        ] {
+            for k in [1usize, 2, 8, 36] {
+                let fs = 4_000.0;
+                let mean: f64 = (0..k)
+                    .map(|n| {
+                        let t = (n as f64 - (k as f64 - 1.0) / 2.0) / fs;
+                        (std::f64::consts::TAU * f * t).cos()
+                    })
+                    .sum::<f64>()
+                    / k as f64;
+                let d = dirichlet_gain(f, k, fs);
+                assert!((d - mean).abs() < 1e-9, "f {f} K {k}: {d} vs {mean}");
+            }
+        }
+        // The firmware's 8-sample window nulls a beat whose alias makes whole periods in it.
+        assert!(window_gain(23_000.0).abs() < 1e-9);
     }
 }

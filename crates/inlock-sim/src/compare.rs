@@ -841,14 +841,14 @@ mod tests {
     }
 
     /// The same reduced sweep in the realistic world (real parts, a room, ambient light):
-    /// every calibration judged adequate, full mode's position RMSE at most half of paper
-    /// mode's, no divergence. The position margin is thin without occlusion (`inlock-sim compare
+    /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
     /// --scenario data/scenarios/realistic.toml --calibration-scenario
     /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
-    /// --seeds 2` prints these cells). Heading and height miss their goals there
-    /// (design-notes.md, "Full mode in the realistic world"), so they are not asserted.
+    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate and at 3 m
+    /// the height misses its goal at 0.5 m/s (design-notes.md, "Full mode in the realistic
+    /// world"): those cells are not in this test.
     #[test]
-    fn realistic_reduced_sweep_meets_the_goals_it_meets() {
+    fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
         let spec = CompareSpec {
             scenario: workspace_path("data/scenarios/realistic.toml"),
             calibration_scenario: workspace_path("data/scenarios/realistic-calibration.toml"),
@@ -876,11 +876,10 @@ mod tests {
             assert_eq!(r.inadequate, 0, "calibrations judged inadequate: {r:?}");
             assert_eq!(r.full.runs, 2);
             assert_eq!(r.full.diverged, 0, "full mode diverged: {r:?}");
-            assert!(
-                r.full.pos_rmse_m <= goals::POSITION_RATIO * r.paper.pos_rmse_m,
-                "full {} m vs paper {} m: {r:?}",
-                r.full.pos_rmse_m,
-                r.paper.pos_rmse_m
+            assert_eq!(
+                r.goals_met(),
+                [true; 4],
+                "position, heading, height, divergence: {r:?}"
             );
         }
     }

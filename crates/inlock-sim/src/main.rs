@@ -469,9 +469,11 @@ fn main() -> Result<()> {
                         ModeArg::Paper => cfg.mode = Mode::Paper,
                         ModeArg::Full => {
                             cfg.mode = Mode::Full;
-                            // The LEDs' slot times as this recording's frames report them.
+                            // The LEDs' slot times as this recording's frames report them:
+                            // the last frame's (a locked receiver's frames before the lock
+                            // are free-running ones).
                             if let (Some(f), Some(ends)) =
-                                (rec.frames.first(), rec.slot_ends_us.first())
+                                (rec.frames.last(), rec.slot_ends_us.last())
                             {
                                 cfg.full.led_time_offset_s =
                                     inlock_sim::compare::led_time_offsets(&f.frame, *ends);

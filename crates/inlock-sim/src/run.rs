@@ -4,6 +4,13 @@
 //! subsystem (so changing, say, the IMU noise leaves the optical noise sequence unchanged), and
 //! every timestamp is a function of the scenario alone: the same scenario and seed give the same
 //! events, bit for bit.
+//!
+//! With `receiver.sample_level` other than `off` the optical frames come from the twin at the
+//! ADC's sample level instead (`crate::samples`): the optics at the robot's pose give each
+//! LED's amplitude at every photodiode (evaluated every [`AMPLITUDE_EVERY`] samples), the
+//! chain's gain drift and occlusions scale it, a ripple factor per beacon slot stands for the
+//! proportional noise, the front end adds its correlated noise and the run's offsets, and the
+//! firmware's slot logic makes the frames ([`simulate_sample_level`]).
 
 use inlock_core::{ImuSample, Input, MAX_LEDS, OpticalFrame, PD_COUNT};
 use rand::SeedableRng;
@@ -12,8 +19,13 @@ use rand_chacha::ChaCha8Rng;
 use crate::optics::Optics;
 use crate::optics::ambient::Ambient;
 use crate::robot::{Motion, TruePose};
+use crate::samples::SampleLevel;
+use crate::samples::receivers::{Receivers, TimedFrame};
+use crate::samples::sample_twin::SampleTwin;
 use crate::scenario::Scenario;
 use crate::sensors::{Imu, OpticalChain, mocap_sample};
+use rand::RngCore;
+use rand_distr::{Distribution, StandardNormal};
 
 /// A pose sample (true or reference), body → world.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -112,7 +124,13 @@ mod stream {
     pub const MOCAP: u64 = 7;
     pub const AMBIENT_SETUP: u64 = 8;
     pub const AMBIENT_NOISE: u64 = 9;
+    pub const SAMPLE_NOISE: u64 = 10;
+    pub const SAMPLE_RIPPLE: u64 = 11;
 }
+
+/// ADC samples per evaluation of the optics at the sample level (1 ms: the robot moves 0.2 mm
+/// meanwhile, far below what one frame resolves).
+pub const AMPLITUDE_EVERY: u64 = 4;
 
 fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -120,8 +138,135 @@ fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
     r
 }
 
-/// Runs `scenario` with `seed` for `scenario.duration_s`.
+/// Runs `scenario` with `seed` for `scenario.duration_s`; the optical frames are those of the
+/// receiver `receiver.sample_level` names (one amplitude per slot when `off`).
 pub fn simulate(sc: &Scenario, seed: u64) -> SimOutput {
+    let pick = |r: SampleLevelRun, level| match level {
+        SampleLevel::Locked => r.locked,
+        SampleLevel::Synchronised => r.synchronised,
+        SampleLevel::FreeRunning | SampleLevel::Off => r.free_running,
+    };
+    match sc.receiver.sample_level {
+        SampleLevel::Off => simulate_events(sc, seed, false).0,
+        level => pick(simulate_sample_level(sc, seed), level),
+    }
+}
+
+/// One sample-level run seen by the three receivers of `samples::receivers` (same samples,
+/// same IMU and reference events).
+#[derive(Debug, Clone)]
+pub struct SampleLevelRun {
+    /// The device's frames (free-running until the lock holds).
+    pub locked: SimOutput,
+    /// The frames at the true beacon phase.
+    pub synchronised: SimOutput,
+    /// The old receiver's frames.
+    pub free_running: SimOutput,
+    /// Receiver time at which the lock was first declared, s.
+    pub locked_after_s: Option<f64>,
+    /// Times the lock was lost after it was first declared.
+    pub lock_losses: u32,
+    /// The clock error the lock learned by the end of the run (positive: the beacon runs fast).
+    pub learned_clock_error: f32,
+}
+
+/// Runs `sc` with `seed` at the sample level (whatever `receiver.sample_level` says).
+pub fn simulate_sample_level(sc: &Scenario, seed: u64) -> SampleLevelRun {
+    let (base, pieces) = simulate_events(sc, seed, true);
+    let Pieces {
+        motion,
+        optics,
+        mut chain,
+    } = pieces.expect("sample-level pieces");
+    let seq = sc.beacon.sequence(sc.optics.multiplexing);
+    let clock = sc.beacon.clock();
+    let dark = core::array::from_fn(|p| [chain.offset_v(p); 3]);
+    let mut twin = SampleTwin::new(
+        seq,
+        clock,
+        sc.optics.additive_noise_v,
+        dark,
+        rng(seed, stream::SAMPLE_NOISE).next_u64(),
+    )
+    .expect("a validated scenario");
+    let mut rx = Receivers::new(seq, clock);
+    let mut ripple_rng = rng(seed, stream::SAMPLE_RIPPLE);
+    let mut drift_rng = rng(seed, stream::OPTICS_NOISE);
+    let period_s = f64::from(inlock_fw_logic::slot_lock::SAMPLE_US) * 1e-6;
+    let slot_s = f64::from(inlock_fw_logic::beacon::SLOT_US) * 1e-6;
+    let n = (sc.duration_s / period_s).floor() as u64;
+    let n_led = optics.leds.len();
+    let (mut base_v, mut ripple) = ([[0.0f64; 3]; PD_COUNT], [[1.0f64; 3]; PD_COUNT]);
+    let mut ripple_slot = u64::MAX;
+    let (mut locked, mut synchronised, mut free_running) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..n {
+        if k % AMPLITUDE_EVERY == 0 {
+            // The optics at the middle of the next AMPLITUDE_EVERY sample intervals.
+            let t_mid = (k as f64 + AMPLITUDE_EVERY as f64 / 2.0) * period_s;
+            chain.advance(AMPLITUDE_EVERY as f64 * period_s, &mut drift_rng);
+            let pose = motion.pose(t_mid);
+            for l in 0..n_led {
+                let ideal = optics.led_amplitudes(l, &pose);
+                for p in 0..PD_COUNT {
+                    base_v[p][l] = ideal[p] * chain.gain(p, t_mid);
+                }
+            }
+        }
+        let slot = (clock.beacon_time_s((k as f64 + 0.5) * period_s) / slot_s).floor() as u64;
+        if slot != ripple_slot && sc.optics.proportional_noise > 0.0 {
+            ripple_slot = slot;
+            for row in ripple.iter_mut() {
+                for r in row.iter_mut() {
+                    let z: f64 = StandardNormal.sample(&mut ripple_rng);
+                    *r = 1.0 + sc.optics.proportional_noise * z;
+                }
+            }
+        }
+        let amps = core::array::from_fn(|p| core::array::from_fn(|l| base_v[p][l] * ripple[p][l]));
+        let s = twin.next_sample(&amps);
+        let f = rx.push(&s);
+        locked.extend(f.locked);
+        synchronised.extend(f.synchronised);
+        free_running.extend(f.free_running);
+    }
+    let full_scale = sc.optics.adc_full_scale_v as f32;
+    let with = |frames: Vec<TimedFrame>| {
+        let mut out = base.clone();
+        out.saturated_amplitudes = frames
+            .iter()
+            .flat_map(|(f, _)| f.amplitude_v.iter().flatten())
+            .filter(|v| **v >= full_scale)
+            .count() as u64;
+        out.events
+            .extend(frames.into_iter().map(|(f, ends)| Event::Optical(f, ends)));
+        // Time order; at equal times IMU, then optics, then reference (as `simulate_events`).
+        out.events.sort_by_key(|e| match e {
+            Event::Imu(s) => (s.t_us, 0),
+            Event::Optical(f, _) => (f.t_us, 1),
+            Event::Reference(r) => (r.t_us, 2),
+        });
+        out
+    };
+    SampleLevelRun {
+        locked: with(locked),
+        synchronised: with(synchronised),
+        free_running: with(free_running),
+        locked_after_s: rx.locked_after_s,
+        lock_losses: rx.losses,
+        learned_clock_error: rx.device().lock().clock_error(),
+    }
+}
+
+/// What the sample level needs of a run besides its events.
+struct Pieces {
+    motion: Motion,
+    optics: Optics,
+    chain: OpticalChain,
+}
+
+/// The run's events; with `sample_level` no optical ones (the caller makes them) and the
+/// pieces to make them from.
+fn simulate_events(sc: &Scenario, seed: u64, sample_level: bool) -> (SimOutput, Option<Pieces>) {
     let motion = Motion::new(
         sc,
         &mut rng(seed, stream::PATH),
@@ -158,7 +303,9 @@ pub fn simulate(sc: &Scenario, seed: u64) -> SimOutput {
     let mut events = Vec::new();
     let mut truth = Vec::new();
     let mut saturated = 0u64;
-    let (mut t_imu, mut t_opt, mut t_ref) = (0u64, opt_period, 0u64);
+    // At the sample level the optical events come from elsewhere: never due here.
+    let first_opt = if sample_level { u64::MAX } else { opt_period };
+    let (mut t_imu, mut t_opt, mut t_ref) = (0u64, first_opt, 0u64);
     let mut last_imu_us: Option<u64> = None;
     loop {
         // Next event: smallest time; ties IMU, then optics, then reference.
@@ -225,7 +372,7 @@ pub fn simulate(sc: &Scenario, seed: u64) -> SimOutput {
             t_ref += ref_period;
         }
     }
-    SimOutput {
+    let out = SimOutput {
         events,
         truth,
         occlusions: chain.occlusions().to_vec(),
@@ -237,7 +384,13 @@ pub fn simulate(sc: &Scenario, seed: u64) -> SimOutput {
             .filter(|&(a, _)| a <= end_us)
             .map(|(a, b)| (a, b.min(end_us)))
             .collect(),
-    }
+    };
+    let pieces = sample_level.then_some(Pieces {
+        motion,
+        optics,
+        chain,
+    });
+    (out, pieces)
 }
 
 /// Interpolates a time-sorted pose series at `t_us` (linear in position, normalised linear in

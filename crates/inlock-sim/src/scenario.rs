@@ -231,6 +231,13 @@ pub struct ReceiverCfg {
     /// The analogue front end (needed with `[ambient]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub front_end: Option<FrontEndCfg>,
+    /// Which receiver makes the optical frames: `off` (default) draws one amplitude per slot;
+    /// the others run the twin at the ADC's sample level (`crate::samples`) and the firmware's
+    /// slot logic on it: `locked` (the device: free-running until the slot lock holds),
+    /// `synchronised` (the true beacon phase handed to the receiver) or `free_running` (the
+    /// largest-2-ms-mean envelope, fixed LED times).
+    #[serde(default)]
+    pub sample_level: crate::samples::SampleLevel,
 }
 
 /// TurtleBot3 Burger kinematics (differential drive) and its path follower.
@@ -743,6 +750,13 @@ impl Scenario {
                 key: key.to_string(),
                 expected,
             })?;
+        if self.receiver.sample_level != crate::samples::SampleLevel::Off && self.ambient.is_some()
+        {
+            return Err(bad(
+                "receiver.sample_level",
+                "off with [ambient] (the sample-level twin has no ambient-light tones)",
+            ));
+        }
         pos("receiver.height_m", self.receiver.height_m)?;
         if self.receiver.pd_positions_m.iter().any(|p| p[2] != 0.0) {
             return Err(bad(

@@ -120,6 +120,22 @@ impl OpticalChain {
             .any(|&(a, b, p)| p == pd && t_s >= a && t_s < b)
     }
 
+    /// The chain's gain on photodiode `pd` at `t_s` (common-mode drift, occlusion): the
+    /// sample-level twin (`crate::samples`) applies it and adds its own noise and offsets.
+    pub fn gain(&self, pd: usize, t_s: f64) -> f64 {
+        let g = 1.0 + self.drift;
+        if self.occluded(pd, t_s) {
+            g * self.cfg.occlusion.attenuation
+        } else {
+            g
+        }
+    }
+
+    /// This run's demodulator offset of photodiode `pd`, V.
+    pub fn offset_v(&self, pd: usize) -> f64 {
+        self.offsets_v[pd]
+    }
+
     /// The occlusion schedule: (start s, end s, photodiode index).
     pub fn occlusions(&self) -> &[(f64, f64, usize)] {
         &self.occlusions

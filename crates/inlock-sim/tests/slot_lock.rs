@@ -1,6 +1,7 @@
-//! The firmware's slot lock on the twin's 4 kHz samples (crates/inlock-sim/src/samples): lock
-//! time over the beacon's phase and clock range, and the amplitude read in the settled window
-//! against the free-running receiver's largest 2 ms mean.
+//! The firmware's slot lock on the twin's 4 kHz samples (crates/inlock-sim/src/samples), run as
+//! the device splits it (`LockSampler` per sample, `LockLoop::step` through the handoff
+//! mailboxes): lock time over the beacon's phase and clock range, and the amplitude read in the
+//! settled window against the free-running receiver's largest 2 ms mean.
 //!
 //! `cargo test -p inlock-sim --test slot_lock -- --nocapture` prints the figures.
 

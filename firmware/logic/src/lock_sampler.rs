@@ -6,7 +6,7 @@
 
 use crate::beacon::{Multiplexing, SlotSequence};
 use crate::handoff::{Receiver, Sender};
-use crate::pins::{ADC_COUNTS, ADC_VREF_V, ANALOG, ANALOG_CHANNELS};
+use crate::pins::{ADC_COUNTS, ADC_VREF_V, ANALOG, ANALOG_CHANNELS, AnalogPin};
 use crate::settled::{SettledAverage, SettledSlot};
 use crate::slot_lock::{Correction, LockFrame, LockLoop, LockState, SAMPLE_US, SlotLock};
 
@@ -50,26 +50,38 @@ impl Default for LockStatus {
 
 /// What one sample gave.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LockSample {
+pub struct LockSample<const N: usize = ANALOG_CHANNELS> {
     /// A slot whose settled window just ended.
-    pub settled: Option<SettledSlot<ANALOG_CHANNELS>>,
+    pub settled: Option<SettledSlot<N>>,
     /// The sample ended a frame: export it for the frame-end step.
     pub frame_due: bool,
 }
 
-/// The interrupt side (see the module doc).
+/// The interrupt side (see the module doc), for the `N` channels of a pin table
+/// (`pins::ANALOG` by default; `pins::ANALOG_THREE_LEDS` for the three-LED beacon).
 #[derive(Debug, Clone)]
-pub struct LockSampler {
+pub struct LockSampler<const N: usize = ANALOG_CHANNELS> {
     lock: SlotLock,
-    settled: SettledAverage<ANALOG_CHANNELS>,
+    settled: SettledAverage<N>,
+    pins: &'static [AnalogPin; N],
 }
 
-impl LockSampler {
-    /// A sampler locking to the beacon of `led_count` LEDs.
+impl LockSampler<ANALOG_CHANNELS> {
+    /// A sampler of the two-LED board's channels ([`ANALOG`]) locking to the beacon of
+    /// `led_count` LEDs.
     pub fn new(led_count: u8) -> LockSampler {
+        LockSampler::with_pins(led_count, &ANALOG)
+    }
+}
+
+impl<const N: usize> LockSampler<N> {
+    /// A sampler of the channels `pins` (raw samples in that order) locking to the beacon of
+    /// `led_count` LEDs.
+    pub fn with_pins(led_count: u8, pins: &'static [AnalogPin; N]) -> LockSampler<N> {
         LockSampler {
             lock: SlotLock::new(sequence(led_count), MIN_CONTRAST_V),
             settled: SettledAverage::new(),
+            pins,
         }
     }
 
@@ -92,11 +104,12 @@ impl LockSampler {
         self.lock.apply(c);
     }
 
-    /// One sample of the channels (raw counts, [`ANALOG`] order) taken at `now_us`.
-    pub fn on_sample(&mut self, raw: &[u16; ANALOG_CHANNELS], now_us: u64) -> LockSample {
+    /// One sample of the channels (raw counts, in the order of the sampler's pins) taken at
+    /// `now_us`.
+    pub fn on_sample(&mut self, raw: &[u16; N], now_us: u64) -> LockSample<N> {
         let volts_per_count = ADC_VREF_V / (ADC_COUNTS - 1) as f32;
         let mut levels = [0.0f32; crate::beacon::BEACON_LEDS];
-        for (pin, &v) in ANALOG.iter().zip(raw) {
+        for (pin, &v) in self.pins.iter().zip(raw) {
             levels[pin.led] += f32::from(v) * volts_per_count;
         }
         let (info, frame_due) = self.lock.fold(&levels);
@@ -132,7 +145,10 @@ pub fn run_lock_step(
 }
 
 /// The interrupt's half of [`run_lock_step`]: a waiting correction, applied.
-pub fn take_correction(sampler: &mut LockSampler, corrections: &mut Receiver<Correction>) {
+pub fn take_correction<const N: usize>(
+    sampler: &mut LockSampler<N>,
+    corrections: &mut Receiver<Correction>,
+) {
     if let Some(c) = corrections.take(|c| *c) {
         sampler.apply(c);
     }

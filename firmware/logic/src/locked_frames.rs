@@ -2,69 +2,95 @@
 //! LED's amplitude is the mean of its channels over its slot's settled window, stamped with that
 //! window's middle; each channel's dark level is its mean over the slots where its LED is off
 //! (the other LEDs' slots and the dark slot), the demodulator's offset measured directly.
+//!
+//! The frame's time is the last LED's measurement time, and each LED's entry of
+//! [`AssembledFrame::slot_end_us`] is its measurement time plus half a slot: the wire's
+//! `slot_end_us` is read as "the LED was measured half a slot before this" by every consumer
+//! (`inlock_core::full::config::led_time_offsets` takes the slot's middle), so a locked frame
+//! reports the end of the 15 ms span centred on its settled window. The lock's own slot ends
+//! lie earlier (the window sits late in the slot, after the front end's settling), and a
+//! consumer given those would misplace each LED by that difference.
 
-use crate::beacon::SlotSequence;
+use crate::beacon::{SLOT_US, SlotSequence};
 use crate::envelope::AssembledFrame;
-use crate::pins::{ADC_COUNTS, ADC_VREF_V, ANALOG, ANALOG_CHANNELS};
+use crate::pins::{ADC_COUNTS, ADC_VREF_V, ANALOG, ANALOG_CHANNELS, AnalogPin};
 use crate::settled::SettledSlot;
 use inlock_core::{MAX_LEDS, OpticalFrame, PD_COUNT};
 
-/// Collects one beacon frame's settled slots.
+/// Collects one beacon frame's settled slots of the `N` channels of a pin table
+/// (`pins::ANALOG` by default, `pins::ANALOG_THREE_LEDS` for the three-LED beacon).
 #[derive(Debug, Clone)]
-pub struct LockedAssembler {
+pub struct LockedAssembler<const N: usize = ANALOG_CHANNELS> {
     seq: SlotSequence,
-    amplitude_v: [f32; ANALOG_CHANNELS],
+    pins: &'static [AnalogPin; N],
+    amplitude_v: [f32; N],
     time_us: [u64; MAX_LEDS],
     /// Bit i: LED i's slot arrived in this frame.
     seen: u8,
-    dark_sum_v: [f32; ANALOG_CHANNELS],
-    dark_slots: [u8; ANALOG_CHANNELS],
-    dark_v: [f32; ANALOG_CHANNELS],
+    dark_sum_v: [f32; N],
+    dark_slots: [u8; N],
+    dark_v: [f32; N],
     dark_valid: bool,
 }
 
-impl LockedAssembler {
-    /// Frames of the beacon `seq` (its LEDs capped to the channels' two).
+impl LockedAssembler<ANALOG_CHANNELS> {
+    /// Frames of the beacon `seq` from the two-LED board's channels ([`ANALOG`]; its LEDs
+    /// capped to those two).
     pub fn new(seq: SlotSequence) -> LockedAssembler {
+        LockedAssembler::with_pins(seq, &ANALOG)
+    }
+}
+
+impl<const N: usize> LockedAssembler<N> {
+    /// Frames of the beacon `seq` from the channels `pins` (its LEDs capped to those the pins
+    /// demodulate).
+    pub fn with_pins(seq: SlotSequence, pins: &'static [AnalogPin; N]) -> LockedAssembler<N> {
         LockedAssembler {
             seq,
-            amplitude_v: [0.0; ANALOG_CHANNELS],
+            pins,
+            amplitude_v: [0.0; N],
             time_us: [0; MAX_LEDS],
             seen: 0,
-            dark_sum_v: [0.0; ANALOG_CHANNELS],
-            dark_slots: [0; ANALOG_CHANNELS],
-            dark_v: [0.0; ANALOG_CHANNELS],
+            dark_sum_v: [0.0; N],
+            dark_slots: [0; N],
+            dark_v: [0.0; N],
             dark_valid: false,
         }
     }
 
-    /// Each channel's dark level of the last complete frame, V, in [`ANALOG`] order (`None`
+    /// Each channel's dark level of the last complete frame, V, in the pins' order (`None`
     /// before one).
-    pub fn dark_v(&self) -> Option<[f32; ANALOG_CHANNELS]> {
+    pub fn dark_v(&self) -> Option<[f32; N]> {
         self.dark_valid.then_some(self.dark_v)
+    }
+
+    /// The channels' pins.
+    pub fn pins(&self) -> &'static [AnalogPin; N] {
+        self.pins
     }
 
     /// Forgets the frame in progress (the lock was lost: its slots may be missing).
     pub fn restart(&mut self) {
         self.seen = 0;
-        self.dark_sum_v = [0.0; ANALOG_CHANNELS];
-        self.dark_slots = [0; ANALOG_CHANNELS];
+        self.dark_sum_v = [0.0; N];
+        self.dark_slots = [0; N];
     }
 
-    /// LEDs a frame carries.
+    /// LEDs a frame carries: the beacon's, as far as the pins demodulate them.
     fn leds(&self) -> usize {
-        self.seq.leds().min(2)
+        let demodulated = self.pins.iter().map(|p| p.led + 1).max().unwrap_or(0);
+        self.seq.leds().min(demodulated).min(MAX_LEDS)
     }
 
     /// Adds a settled slot; returns the frame when its last LED's slot completes it (all LEDs
     /// seen since the frame's first slot).
-    pub fn push(&mut self, s: &SettledSlot<ANALOG_CHANNELS>) -> Option<AssembledFrame> {
+    pub fn push(&mut self, s: &SettledSlot<N>) -> Option<AssembledFrame> {
         let volts_per_count = ADC_VREF_V / (ADC_COUNTS - 1) as f32;
         let leds = self.leds();
         if s.slot == 0 {
             self.seen = 0;
         }
-        for (ch, pin) in ANALOG.iter().enumerate() {
+        for (ch, pin) in self.pins.iter().enumerate() {
             let v = s.mean_counts[ch] * volts_per_count;
             if self.seq.is_on(s.slot, pin.led) {
                 self.amplitude_v[ch] = v;
@@ -79,26 +105,30 @@ impl LockedAssembler {
         }
         if s.slot + 1 == self.seq.len() {
             // The frame's last slot: its dark levels are complete.
-            for ch in 0..ANALOG_CHANNELS {
+            for ch in 0..N {
                 if self.dark_slots[ch] > 0 {
                     self.dark_v[ch] = self.dark_sum_v[ch] / f32::from(self.dark_slots[ch]);
                 }
             }
             self.dark_valid = self.dark_slots.iter().all(|&n| n > 0);
-            self.dark_sum_v = [0.0; ANALOG_CHANNELS];
-            self.dark_slots = [0; ANALOG_CHANNELS];
+            self.dark_sum_v = [0.0; N];
+            self.dark_slots = [0; N];
         }
         if s.slot + 1 != leds || self.seen != (1u8 << leds) - 1 {
             return None;
         }
         let mut amplitude_v = [[0.0f32; MAX_LEDS]; PD_COUNT];
-        for (ch, pin) in ANALOG.iter().enumerate() {
+        for (ch, pin) in self.pins.iter().enumerate() {
             if pin.led < leds {
                 amplitude_v[pin.pd][pin.led] = self.amplitude_v[ch];
             }
         }
-        let mut time_us = [s.mid_us; MAX_LEDS];
-        time_us[..leds].copy_from_slice(&self.time_us[..leds]);
+        // Measurement time + half a slot (see the module doc).
+        let half_slot_us = u64::from(SLOT_US / 2);
+        let mut time_us = [s.mid_us + half_slot_us; MAX_LEDS];
+        for (t, &mid) in time_us.iter_mut().zip(&self.time_us[..leds]) {
+            *t = mid + half_slot_us;
+        }
         self.seen = 0;
         Some(AssembledFrame {
             frame: OpticalFrame {
@@ -141,7 +171,11 @@ mod tests {
         let f = a.push(&slot(1, on2, 50_000)).expect("frame at LED2's slot");
         assert_eq!(f.frame.led_count, 2);
         assert_eq!(f.frame.t_us, 50_000);
-        assert_eq!(f.slot_end_us[..2], [35_000, 50_000]);
+        // Each LED's measurement time plus half a slot (the wire's slot-end convention).
+        assert_eq!(f.slot_end_us[..2], [42_500, 57_500]);
+        let offsets = inlock_core::full::config::led_time_offsets(f.frame.t_us, f.slot_end_us, 2);
+        assert!((offsets[0] + 0.015).abs() < 1e-9, "{offsets:?}");
+        assert_eq!(offsets[1], 0.0);
         for (ch, pin) in ANALOG.iter().enumerate() {
             let want = if pin.led == 0 { on1[ch] } else { on2[ch] };
             assert_eq!(f.frame.amplitude_v[pin.pd][pin.led], want * v);
@@ -157,6 +191,51 @@ mod tests {
                 "ch {ch}: {} vs {want}",
                 d[ch]
             );
+        }
+    }
+
+    #[test]
+    fn three_leds_on_nine_channels_make_one_frame_with_every_led() {
+        use crate::pins::{ANALOG_THREE_LEDS, THREE_LED_CHANNELS};
+        let seq = SlotSequence::new(3, Multiplexing::Time);
+        let mut a = LockedAssembler::with_pins(seq, &ANALOG_THREE_LEDS);
+        let v = ADC_VREF_V / (ADC_COUNTS - 1) as f32;
+        // Slot i lights LED i: its channels read 1000 + 10·pd counts, the others 20 + ch.
+        let counts = |slot: usize| -> [f32; THREE_LED_CHANNELS] {
+            core::array::from_fn(|ch| {
+                let pin = ANALOG_THREE_LEDS[ch];
+                if pin.led == slot {
+                    1000.0 + 10.0 * pin.pd as f32
+                } else {
+                    20.0 + ch as f32
+                }
+            })
+        };
+        let slot9 = |slot: usize, mid_us: u64| SettledSlot {
+            slot,
+            mean_counts: counts(slot),
+            samples: 36,
+            mid_us,
+        };
+        assert_eq!(a.push(&slot9(0, 10_000)), None);
+        assert_eq!(a.push(&slot9(1, 25_000)), None);
+        let f = a.push(&slot9(2, 40_000)).expect("frame at LED3's slot");
+        assert_eq!(f.frame.led_count, 3);
+        assert_eq!(f.frame.t_us, 40_000);
+        assert_eq!(f.slot_end_us, [17_500, 32_500, 47_500]);
+        for pd in 0..PD_COUNT {
+            for led in 0..3 {
+                let want = (1000.0 + 10.0 * pd as f32) * v;
+                assert_eq!(f.frame.amplitude_v[pd][led], want, "pd {pd} led {led}");
+            }
+        }
+        assert_eq!(a.dark_v(), None, "no dark slot yet");
+        assert_eq!(a.push(&slot9(3, 55_000)), None);
+        let d = a.dark_v().expect("dark levels after the dark slot");
+        for (ch, dv) in d.iter().enumerate() {
+            // Off in the other two LEDs' slots and the dark slot: 20 + ch counts in each.
+            let want = (20.0 + ch as f32) * v;
+            assert!((dv - want).abs() <= 1e-6 * want, "ch {ch}: {dv} vs {want}");
         }
     }
 

@@ -22,7 +22,8 @@ pub const SUBSTEPS: u32 = 25;
 /// True envelope amplitudes, V per photodiode and LED (the LED's own channel while it is on).
 pub type Amplitudes = [[f64; BEACON_LEDS]; PD_COUNT];
 
-/// One sample of every channel.
+/// One sample of every channel (the channels of LEDs the beacon does not drive read their dark
+/// level: not simulated, they would only cost time).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
     /// Receiver time of the sample, s.
@@ -95,7 +96,8 @@ impl SampleTwin {
                 self.seq.is_on((slot % self.seq.len() as u64) as usize, l)
             });
             for (p, row) in self.channels.iter_mut().enumerate() {
-                for (c, ch) in row.iter_mut().enumerate() {
+                // Channels of LEDs the beacon does not drive stay at their dark level.
+                for (c, ch) in row.iter_mut().enumerate().take(self.seq.leds()) {
                     let u: f64 = (0..BEACON_LEDS)
                         .filter(|&l| on[l])
                         .map(|l| amps[p][l] * leak(c, l))

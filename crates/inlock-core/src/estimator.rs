@@ -145,6 +145,23 @@ impl Estimator {
         e
     }
 
+    /// Feeds one optical frame with each LED's measurement time relative to the frame's
+    /// timestamp, s (full mode uses them instead of its configured fixed offsets; paper mode
+    /// ignores them); returns the new estimate.
+    pub fn push_optical_timed(
+        &mut self,
+        frame: &OpticalFrame,
+        led_time_offset_s: &[f32; crate::MAX_LEDS],
+    ) -> Estimate {
+        let mut e = match &mut self.inner {
+            Inner::Paper(p) => p.push_optical(frame),
+            Inner::Full(f) => f.push_optical_timed(frame, led_time_offset_s),
+        };
+        e.health.insert(self.standing);
+        self.last = Some(e);
+        e
+    }
+
     /// Feeds one input; returns an estimate after optical frames.
     pub fn push(&mut self, input: &Input) -> Option<Estimate> {
         match input {

@@ -3,11 +3,15 @@
 //! within a second and full mode's position and heading RMSE stay within 10 % of the
 //! synchronised receiver's (the true beacon phase handed to it) on the same samples and seeds;
 //! without the lock (the largest-2-ms-mean envelope, fixed LED times) the error is larger.
+//! Full mode takes each frame's LED times as the receiver stamps them (the lock's settled
+//! windows; before the lock the free-running frames' own slots); the free-running receiver's
+//! frames get the fixed schedule of a synchronised beacon.
 //!
 //! `cargo test -p inlock-sim --test lock_full_mode -- --nocapture` prints every cell.
 
 use std::path::PathBuf;
 
+use inlock_core::Estimator;
 use inlock_core::calibration::Calibration;
 use inlock_core::config::{Config, Mode};
 use inlock_sim::compare::{RunScore, full_config_for, led_time_offsets, score};
@@ -27,19 +31,36 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// Full mode on one run's frames with the LED times of `timing`'s frames (the same for every
-/// frame of a locked run; the free-running receiver's fixed schedule for it).
-fn full_mode(sc: &Scenario, out: &SimOutput, timing: &SimOutput, cal: &Calibration) -> RunScore {
+/// How full mode times each frame's LEDs.
+#[derive(Clone, Copy)]
+enum LedTimes {
+    /// Each frame's own (`Estimator::push_optical_timed`): what the lock stamps.
+    PerFrame,
+    /// The fixed schedule of the configuration, here the free-running receiver's (LED i in
+    /// slot i of the beacon frame).
+    Fixed,
+}
+
+/// Full mode on one run's frames.
+fn full_mode(sc: &Scenario, out: &SimOutput, times: LedTimes, cal: &Calibration) -> RunScore {
     let mut cfg = inlock_sim::sweep::config_for(sc, &Config::paper_default());
     cfg.mode = Mode::Full;
     cfg.full = full_config_for(sc, out, &cfg.full);
-    let last = timing.events.iter().rev().find_map(|e| match e {
-        Event::Optical(f, ends) => Some(led_time_offsets(f, *ends)),
-        _ => None,
-    });
-    cfg.full.led_time_offset_s = last.expect("optical frames");
-    let est = inlock_sim::eval::try_run_estimator(&cfg, cal, &out.inputs()).expect("estimator");
-    score(&est, &out.truth)
+    let mut est = Estimator::try_new(&cfg, cal).expect("estimator");
+    let mut estimates = Vec::new();
+    for e in &out.events {
+        match e {
+            Event::Imu(s) => {
+                est.push_imu(s);
+            }
+            Event::Optical(f, ends) => estimates.push(match times {
+                LedTimes::PerFrame => est.push_optical_timed(f, &led_time_offsets(f, *ends)),
+                LedTimes::Fixed => est.push_optical(f),
+            }),
+            Event::Reference(_) => {}
+        }
+    }
+    score(&estimates, &out.truth)
 }
 
 /// The synchronised receiver handed the true phase when the device declares its lock: the
@@ -119,10 +140,10 @@ fn locked_full_mode_matches_the_synchronised_receiver_and_beats_the_free_running
                 locked_after_s: run.locked_after_s,
                 losses: run.lock_losses,
                 learned_ppm: f64::from(run.learned_clock_error) * 1e6,
-                locked: full_mode(&sc, &run.locked, &run.locked, &cal),
-                handed_over: full_mode(&sc, &handed, &run.locked, &cal),
-                synchronised: full_mode(&sc, &run.synchronised, &run.synchronised, &cal),
-                free: full_mode(&sc, &run.free_running, &run.free_running, &cal),
+                locked: full_mode(&sc, &run.locked, LedTimes::PerFrame, &cal),
+                handed_over: full_mode(&sc, &handed, LedTimes::PerFrame, &cal),
+                synchronised: full_mode(&sc, &run.synchronised, LedTimes::PerFrame, &cal),
+                free: full_mode(&sc, &run.free_running, LedTimes::Fixed, &cal),
             }
         })
         .collect();

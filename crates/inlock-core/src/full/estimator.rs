@@ -634,6 +634,23 @@ impl FullEstimator {
         (used, gated)
     }
 
+    /// One optical frame whose LEDs were measured at `led_time_offset_s` relative to its
+    /// timestamp (a locked receiver stamps each LED per frame; see
+    /// [`crate::full::config::led_time_offsets`]) instead of the configuration's fixed
+    /// [`FullConfig::led_time_offset_s`], which stays the fallback of [`Self::push_optical`].
+    /// With the configured offsets it is [`Self::push_optical`], bit for bit.
+    pub fn push_optical_timed(
+        &mut self,
+        f: &OpticalFrame,
+        led_time_offset_s: &[f32; MAX_LEDS],
+    ) -> Estimate {
+        let fixed = self.cfg.led_time_offset_s;
+        self.cfg.led_time_offset_s = *led_time_offset_s;
+        let e = self.push_optical(f);
+        self.cfg.led_time_offset_s = fixed;
+        e
+    }
+
     /// One optical frame: predict, update channel by channel, handle loss and recovery.
     pub fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
         self.stats.frames += 1;

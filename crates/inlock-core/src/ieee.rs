@@ -288,7 +288,8 @@ pub fn lin2<T: Arith>(a: T, x: T, b: T, y: T) -> T {
 }
 
 /// An f32 whose `+ - *` are [`fadd`], [`fsub`], [`fmul`] and whose comparisons are [`gt`] /
-/// [`ge`]: the same bits as the plain f32 expression, at the cost of the inlined operations.
+/// [`ge`]: the same bits as the plain f32 expression, at the cost of the integer operations
+/// (the product inlined, the sum and difference one call each).
 /// `/`, unary `-` and [`Sf32::sqrt`] are the ordinary operations.
 #[repr(transparent)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -362,17 +363,24 @@ impl From<Sf32> for f32 {
     }
 }
 
+// The sum (and the difference below) is one function, called, not inlined: its fast path is
+// several times the code of the product's, and inlined at every use it filled most of the full
+// image's flash. A call costs a few instructions more than the inlined form and stays cheaper
+// than the soft-float library's `__aeabi_fadd`. The product stays inlined: outlining it as well
+// puts full mode's tracking frame over its instruction goal. `cargo xtask flash --mode full`
+// prints the image's size, `cargo xtask mcu-bench --mode full` the cost per frame.
 impl Add for Sf32 {
     type Output = Sf32;
-    #[inline(always)]
+    #[inline(never)]
     fn add(self, b: Sf32) -> Sf32 {
         Sf32(fadd(self.0, b.0))
     }
 }
 
+// Called, not inlined: see `Add`.
 impl Sub for Sf32 {
     type Output = Sf32;
-    #[inline(always)]
+    #[inline(never)]
     fn sub(self, b: Sf32) -> Sf32 {
         Sf32(fsub(self.0, b.0))
     }

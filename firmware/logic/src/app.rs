@@ -190,24 +190,13 @@ impl<F: Filter, S: ByteSink> App<F, S> {
         }));
     }
 
-    /// Received bytes from the host.
-    pub fn on_rx(&mut self, bytes: &[u8], now_us: u64) {
-        let mut cmds = heapless::Vec::<HostMsg, 4>::new();
-        let mut overflow = false;
-        self.rx.feed(bytes, |m| {
-            if cmds.push(m).is_err() {
-                overflow = true;
-            }
-        });
-        for cmd in cmds {
+    /// Received bytes from the host: each command is handled as soon as it decodes, however
+    /// many one read holds. Not inlined: a `SetConfig` builds a new estimator, whose temporaries
+    /// then live in this call's frame, not in the main loop's under every other call it makes.
+    #[inline(never)]
+    pub fn on_rx(&mut self, mut bytes: &[u8], now_us: u64) {
+        while let Some(cmd) = self.rx.next_command(&mut bytes) {
             self.handle(cmd, now_us);
-        }
-        if overflow {
-            self.log(
-                now_us,
-                LogLevel::Warn,
-                format_args!("more than 4 commands in one read; extra dropped"),
-            );
         }
     }
 
@@ -262,6 +251,8 @@ impl<F: Filter, S: ByteSink> App<F, S> {
     }
 
     /// One main-loop iteration: slots → frames → estimator, IMU when due, status when due.
+    /// Not inlined, so that its temporaries are not in the caller's frame during start-up.
+    #[inline(never)]
     pub fn poll(&mut self, board: &mut impl Board) {
         board.feed_watchdog();
         let now = board.now_us();

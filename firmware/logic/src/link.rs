@@ -79,20 +79,33 @@ impl CommandReader {
         }
     }
 
-    /// Feeds received bytes; calls `on_cmd` for each command that decoded.
-    pub fn feed(&mut self, mut bytes: &[u8], mut on_cmd: impl FnMut(HostMsg)) {
+    /// Takes received bytes from the front of `bytes` up to and including the next command that
+    /// decodes, and returns it; `None` once `bytes` is used up (a partial frame stays pending).
+    /// One command at a time, so that the caller acts on each before the next is decoded and
+    /// never holds several (a `SetConfig` is half a kilobyte) on its stack.
+    pub fn next_command(&mut self, bytes: &mut &[u8]) -> Option<HostMsg> {
         while !bytes.is_empty() {
             let (used, chunk) = self.acc.feed(bytes);
-            match chunk {
+            let cmd = match chunk {
                 Some(Chunk::Frame(raw)) => match inlock_wire::decode::<HostMsg>(raw) {
-                    Ok(frame) => on_cmd(frame.msg),
-                    Err(_) => self.rx_errors = self.rx_errors.wrapping_add(1),
+                    Ok(frame) => Some(frame.msg),
+                    Err(_) => {
+                        self.rx_errors = self.rx_errors.wrapping_add(1);
+                        None
+                    }
                 },
-                Some(Chunk::TooLong { .. }) => self.rx_errors = self.rx_errors.wrapping_add(1),
-                Some(Chunk::Empty) | None => {}
+                Some(Chunk::TooLong { .. }) => {
+                    self.rx_errors = self.rx_errors.wrapping_add(1);
+                    None
+                }
+                Some(Chunk::Empty) | None => None,
+            };
+            *bytes = &bytes[used..];
+            if cmd.is_some() {
+                return cmd;
             }
-            bytes = &bytes[used..];
         }
+        None
     }
 }
 
@@ -201,10 +214,26 @@ mod tests {
         let mut got = Vec::new();
         // Byte by byte, as the UART interrupt delivers them.
         for b in &wire {
-            rx.feed(core::slice::from_ref(b), |m| got.push(m));
+            let mut rest = core::slice::from_ref(b);
+            while let Some(m) = rx.next_command(&mut rest) {
+                got.push(m);
+            }
+            assert!(rest.is_empty(), "every byte is taken");
         }
         assert_eq!(got, vec![HostMsg::Ping(42), HostMsg::Start]);
         assert_eq!(rx.rx_errors, 2, "the noise and the corrupted frame");
+        // All at once: each command on its own call, the bytes after it left for the next.
+        let mut rx = CommandReader::new();
+        let mut rest = &wire[..];
+        assert_eq!(rx.next_command(&mut rest), Some(HostMsg::Ping(42)));
+        assert!(
+            !rest.is_empty(),
+            "the frames after the first are not consumed yet"
+        );
+        assert_eq!(rx.next_command(&mut rest), Some(HostMsg::Start));
+        assert_eq!(rx.next_command(&mut rest), None);
+        assert!(rest.is_empty());
+        assert_eq!(rx.rx_errors, 2);
     }
 
     #[test]

@@ -242,6 +242,42 @@ impl Board for Teensy {
     }
 }
 
+/// Decodes the configuration and calibration embedded by build.rs (data/config/paper.toml and
+/// data/calibration/paper-sim.toml; with feature `full` paper.toml switched to full mode and
+/// data/calibration/full-sim.toml; checked when the firmware was built; the host can replace
+/// the configuration with SetConfig) and builds the estimator in [`FILTER`]. Returns it with
+/// the beacon's LED count.
+///
+/// The estimator goes to a static, not to `main`'s stack: full mode's estimator with its tables
+/// is too large for it. `cortex_m::singleton!` still builds it on the stack and copies it, so
+/// this is not inlined: the decoded copies and that temporary live in this call's frame, gone
+/// before the main loop starts, instead of in `main`'s frame under every call the loop makes
+/// (`cargo xtask flash` prints the stack bound and its deepest path).
+#[inline(never)]
+fn start_estimator() -> (&'static mut CoreFilter, u8) {
+    let (Ok(cfg), Ok(cal)) = (
+        postcard::from_bytes::<Config>(EMBEDDED_CONFIG),
+        postcard::from_bytes::<Calibration>(EMBEDDED_CALIBRATION),
+    ) else {
+        panic!("embedded configuration or calibration does not decode");
+    };
+    let led_count = cfg.beacon.led_count().min(2) as u8;
+    let Some(filter) = cortex_m::singleton!(: CoreFilter = CoreFilter::new(&cfg, cal)) else {
+        panic!("estimator created twice");
+    };
+    (filter, led_count)
+}
+
+/// The slot lock's sampler in a static (its folded frames take a few kB); not inlined for the
+/// reason given at [`start_estimator`].
+#[inline(never)]
+fn start_lock_sampler(led_count: u8) -> &'static mut LockSampler {
+    let Some(lock) = cortex_m::singleton!(: LockSampler = LockSampler::new(led_count)) else {
+        panic!("lock sampler created twice");
+    };
+    lock
+}
+
 #[entry]
 fn main() -> ! {
     stack::paint();
@@ -291,21 +327,7 @@ fn main() -> ! {
     );
     watchdog::feed();
 
-    // The configuration and calibration embedded by build.rs (data/config/paper.toml and
-    // data/calibration/paper-sim.toml; with feature `full` paper.toml switched to full mode and
-    // data/calibration/full-sim.toml; checked when the firmware was built); the host can
-    // replace the configuration with SetConfig.
-    let (Ok(cfg), Ok(cal)) = (
-        postcard::from_bytes::<Config>(EMBEDDED_CONFIG),
-        postcard::from_bytes::<Calibration>(EMBEDDED_CALIBRATION),
-    ) else {
-        panic!("embedded configuration or calibration does not decode");
-    };
-    // In a static, not on main's stack: full mode's estimator with its tables is too large for
-    // the 32 KiB stack (`cargo xtask flash --mode full` prints the stack bound).
-    let Some(filter) = cortex_m::singleton!(: CoreFilter = CoreFilter::new(&cfg, cal)) else {
-        panic!("estimator created twice");
-    };
+    let (filter, led_count) = start_estimator();
     #[cfg(feature = "full")]
     let mode = filter.mode();
     watchdog::feed();
@@ -314,11 +336,7 @@ fn main() -> ! {
     let adc_calibrated = adc.calibrated;
     // The heartbeat's fault: a clock or ADC the firmware cannot work around.
     let fault = !clocks.pll || !adc_calibrated;
-    let led_count = cfg.beacon.led_count().min(2) as u8;
-    // In a static, not on main's stack (its folded frames take a few kB).
-    let Some(lock) = cortex_m::singleton!(: LockSampler = LockSampler::new(led_count)) else {
-        panic!("lock sampler created twice");
-    };
+    let lock = start_lock_sampler(led_count);
     let (Some((frames_tx, frames_rx)), Some((corr_tx, corr_rx))) =
         (LOCK_FRAME.split(), LOCK_CORRECTION.split())
     else {

@@ -70,7 +70,9 @@ pub struct Usb {
 }
 
 /// Reads the serial number, builds the USB device (the D+ pull-up goes on: the host starts
-/// enumerating) and unmasks USB0. `None` if called twice.
+/// enumerating) and unmasks USB0. `None` if called twice. Not inlined: the device is built on
+/// the stack before it moves to its static, in this call's frame rather than in `main`'s.
+#[inline(never)]
 pub fn init(usb0: pac::Usb0, ftfl: &pac::Ftfl) -> Option<Usb> {
     let serial: &'static mut SerialNumber =
         cortex_m::singleton!(: SerialNumber = serial_number::read(ftfl))?;

@@ -72,6 +72,11 @@ impl Health {
     pub const DEVICE_I2C_ERROR: Health = Health(1 << 18);
     /// The control loop overran its slot (device-side flag).
     pub const DEVICE_OVERRUN: Health = Health(1 << 19);
+    /// The receiver is locked to the beacon's slots (device-side flag): its optical frames are
+    /// the slots' settled means with each LED's measurement time, not the free-running slots'
+    /// envelopes. The status frame's `lock_state` tells the states apart further (searching,
+    /// tracking); firmware without the slot lock never sets this bit.
+    pub const DEVICE_SLOT_LOCKED: Health = Health(1 << 20);
 
     /// True when every bit of `other` is set.
     pub const fn contains(self, other: Health) -> bool {

@@ -5,6 +5,7 @@
 pub mod attitude;
 pub mod clock;
 pub mod export;
+pub mod health;
 pub mod reader;
 pub mod record;
 pub mod recording;

@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use inlock_core::{Calibration, Config, Mode};
 use inlock_host::record::{self, Link, RecordOptions, SerialLink, StopReason};
 use inlock_host::recording::{Recording, RecordingMeta, RecordingWriter};
-use inlock_host::{attitude, export, replay, serial};
+use inlock_host::{attitude, export, health, replay, serial};
 use inlock_wire::{BAUD_RATE, DeviceMsg, ErrorCause, EstimateMsg};
 
 #[derive(Parser, Debug)]
@@ -470,6 +470,27 @@ fn info(path: &Path, full: bool) -> Result<()> {
         println!("recorder   {}", kv.join(" "));
     }
     println!("truth      {} ground-truth poses", rec.ground_truth().len());
+    // The health bits by name: the estimates' (estimator and device flags) and the status
+    // reports' (device flags, the slot lock among them).
+    let (mut est_bits, mut status_bits) = (Vec::new(), Vec::new());
+    for f in rec.frames() {
+        if let Some(e) = f.frame.msg.estimate() {
+            est_bits.push(e.health);
+        }
+        if let Some(s) = f.frame.msg.status() {
+            status_bits.push(s.health);
+        }
+    }
+    println!(
+        "health     {} estimates: {}",
+        est_bits.len(),
+        health::format_counts(&health::counts(est_bits.iter().copied()))
+    );
+    println!(
+        "           {} statuses: {}",
+        status_bits.len(),
+        health::format_counts(&health::counts(status_bits.iter().copied()))
+    );
     println!();
     let show = |name: &str, text: &str| {
         if text.is_empty() {

@@ -41,7 +41,9 @@ fn bits(e: &EstimateMsg) -> Vec<u32> {
     v.extend(e.q_wxyz.iter().map(|x| x.to_bits()));
     v.extend(e.position_cov_m2.iter().map(|x| x.to_bits()));
     v.push(e.yaw_var_rad2.to_bits());
-    v.push(e.health);
+    // The device adds its own flags (the slot lock, a missing IMU, ...) to each estimate; the
+    // host's estimator cannot know them, so only the estimator's bits are compared.
+    v.push(e.health & !crate::health::DEVICE_SIDE);
     v
 }
 
@@ -100,4 +102,37 @@ pub fn compare(device: &[Estimate], host: &[Replayed]) -> Comparison {
         }
     }
     c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use inlock_core::Health;
+
+    fn estimate(health: Health) -> Estimate {
+        Estimate {
+            t_us: 30_000,
+            position_m: [0.5, -0.25, -2.0],
+            velocity_body_m_s: [0.0; 2],
+            q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            position_cov_m2: [0.0; 9],
+            yaw_var_rad2: 1e-3,
+            yaw_xy_cov_m_rad: [0.0; 2],
+            tilt_var_rad2: 1e-4,
+            health,
+        }
+    }
+
+    #[test]
+    fn the_devices_own_flags_do_not_count_as_a_difference_the_estimators_do() {
+        let host = |h| Replayed {
+            receive_time_ns: 0,
+            estimate: estimate(h),
+        };
+        let device = [estimate(Health::INITIALISED | Health::DEVICE_SLOT_LOCKED)];
+        let same = compare(&device, &[host(Health::INITIALISED)]);
+        assert_eq!((same.identical, same.differing), (1, 0));
+        let other = compare(&device, &[host(Health::INITIALISED | Health::COASTING)]);
+        assert_eq!((other.identical, other.differing), (0, 1));
+    }
 }

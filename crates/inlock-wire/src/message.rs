@@ -9,7 +9,10 @@ use serde::{Deserialize, Serialize};
 /// the tilt variance; version 1's [`DeviceMsg::EstimateV1`] keeps its variant index so that
 /// version 1 recordings still decode. Version 3 sends [`DeviceMsg::Status`] with the beacon slot
 /// lock and the channels' dark levels; versions 1 and 2's [`DeviceMsg::StatusV2`] keeps its
-/// variant index.
+/// variant index. A version 3 device also sets the `DEVICE_SLOT_LOCKED` health bit (bit 20) in
+/// its statuses and estimates while locked: a bit of the same `u32`, compatible both ways
+/// (readers that do not know it ignore it; recordings of older firmware never set it, and
+/// their statuses' `lock_state` still tells), so no new version.
 pub const PROTOCOL_VERSION: u16 = 3;
 /// Oldest protocol version whose frames this build still decodes (recordings).
 pub const OLDEST_READABLE_PROTOCOL_VERSION: u16 = 1;

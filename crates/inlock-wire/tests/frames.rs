@@ -99,7 +99,8 @@ fn device_frames() -> Vec<Frame<DeviceMsg>> {
                 step_mean_us: 450,
                 i2c_errors: 0,
                 adc_saturations: 3,
-                health: 1,
+                // A locked receiver's device flags: DEVICE_SLOT_LOCKED (inlock_core::Health).
+                health: 1 << 20,
                 lock_state: LOCK_LOCKED,
                 lock_phase_us: 13_750.0,
                 clock_error_ppm: -98.5,
@@ -150,8 +151,9 @@ fn enc<M: serde::Serialize>(f: &Frame<M>) -> Vec<u8> {
 /// were produced by this encoder once and reviewed against the postcard wire format. The first
 /// seven are protocol version 1's frames (its estimate now decodes as `EstimateV1`: version 1
 /// recordings still read; its status now decodes as `StatusV2`); the eighth is version 2's
-/// estimate and the ninth version 3's status, both derived independently of this encoder
-/// (Python: struct.pack("<f"), LEB128, zlib.crc32, COBS), which reproduces the first seven.
+/// estimate and the ninth version 3's status of a locked receiver (its health the slot-lock
+/// bit), both derived independently of this encoder (Python: struct.pack("<f"), LEB128,
+/// zlib.crc32, COBS), which reproduces the first seven.
 const GOLDEN_DEVICE: [&str; 9] = [
     "01010201020107c5bbf2880802054870951100",
     "0e0101c0843d0ad7233c0ad7a3bc0101123fcdcccc3dcdcc4cbec3f51c41d19a9cbc00",
@@ -161,7 +163,7 @@ const GOLDEN_DEVICE: [&str; 9] = [
     "15050505010b626561636f6e206c6f7374c8cf084800",
     "0c0606effdb6f50dca7cc42000",
     "060708f0ee3e0101023f010380be01010105cdcc4c3e010101010103803f01010101010101010101010517b7d13801010101010101010101010517b7d138010101010101010101010101010101166f12833aacc5a737acc527b717b7d139012dcea05600",
-    "09080980897ac8010101058407c2030403010204d85646010cc5c2010ad7a33ccdcc4c3c010101093108ac3cf4fd543c0101010977be9f3ca69b443c01010105b48cb1c800",
+    "09080980897ac8010101058407c20306038080400204d85646010cc5c2010ad7a33ccdcc4c3c010101093108ac3cf4fd543c0101010977be9f3ca69b443c01010105e0920acc00",
 ];
 const GOLDEN_HOST: [&str; 4] = [
     "0101062ac410fa2400",

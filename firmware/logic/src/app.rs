@@ -358,6 +358,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
         let was = self.lock.state == LockState::Locked;
         let is = lock.state == LockState::Locked;
         self.lock = lock;
+        self.health.slot_lock(is);
         if is && !was {
             self.log(
                 now_us,

@@ -1,5 +1,5 @@
 //! Device-side health: counters for the status frame and the `Health` bits the firmware adds to
-//! the estimator's (saturated ADC, missing IMU, I2C errors, overruns). Nothing here can block:
+//! the estimator's (saturated ADC, missing IMU, I2C errors, overruns, the slot lock). Nothing here can block:
 //! a failing IMU is read again at the next period, and after [`IMU_MISSING_AFTER`] failures in a
 //! row it is reported missing (and still retried, so a reconnected IMU comes back).
 
@@ -22,6 +22,7 @@ pub struct DeviceHealth {
     saturated_now: bool,
     i2c_error_recent: bool,
     overrun_recent: bool,
+    slot_locked: bool,
 }
 
 impl DeviceHealth {
@@ -36,7 +37,14 @@ impl DeviceHealth {
             saturated_now: false,
             i2c_error_recent: false,
             overrun_recent: false,
+            slot_locked: false,
         }
+    }
+
+    /// Whether the receiver is locked to the beacon's slots now (the optical frames are the
+    /// settled means): [`Health::DEVICE_SLOT_LOCKED`] follows it.
+    pub fn slot_lock(&mut self, locked: bool) {
+        self.slot_locked = locked;
     }
 
     /// A good IMU sample.
@@ -90,6 +98,9 @@ impl DeviceHealth {
         }
         if self.overrun_recent {
             h.insert(Health::DEVICE_OVERRUN);
+        }
+        if self.slot_locked {
+            h.insert(Health::DEVICE_SLOT_LOCKED);
         }
         h
     }
@@ -145,5 +156,22 @@ mod tests {
         h.optical_frame(false);
         assert!(!h.flags().contains(Health::DEVICE_ADC_SATURATED));
         assert_eq!((h.i2c_errors, h.overruns, h.adc_saturations), (1, 2, 1));
+    }
+
+    #[test]
+    fn the_slot_lock_bit_follows_the_lock_not_the_reports() {
+        let mut h = DeviceHealth::new();
+        assert!(
+            !h.flags().contains(Health::DEVICE_SLOT_LOCKED),
+            "free-running at start"
+        );
+        h.slot_lock(true);
+        assert!(h.report().contains(Health::DEVICE_SLOT_LOCKED));
+        assert!(
+            h.flags().contains(Health::DEVICE_SLOT_LOCKED),
+            "a report does not clear it"
+        );
+        h.slot_lock(false);
+        assert!(!h.flags().contains(Health::DEVICE_SLOT_LOCKED));
     }
 }

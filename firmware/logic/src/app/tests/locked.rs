@@ -378,6 +378,7 @@ fn the_status_frame_reports_the_lock_and_the_dark_levels() {
     board.beacon.present = true;
     assert_eq!(first.len(), 1, "a status frame each second");
     assert_eq!(first[0].lock_state, inlock_wire::LOCK_SEARCHING);
+    assert!(!Health(first[0].health).contains(Health::DEVICE_SLOT_LOCKED));
     assert!(!first[0].dark_valid);
     run(&mut app, &mut board, 3_000, 1).expect("locks");
     // The next status frame, and the lock as the application saw it in that poll.
@@ -389,6 +390,11 @@ fn the_status_frame_reports_the_lock_and_the_dark_levels() {
         }
     };
     assert_eq!(s.lock_state, inlock_wire::LOCK_LOCKED);
+    assert!(
+        Health(s.health).contains(Health::DEVICE_SLOT_LOCKED),
+        "the health flags say locked too: {:#x}",
+        s.health
+    );
     assert_eq!(s.clock_error_ppm, lock.clock_error * 1e6);
     assert_eq!(s.lock_phase_us, lock.phase_us);
     assert!(

@@ -75,8 +75,8 @@ impl FirmwareMode {
         }
     }
 
-    /// Flash the image of this mode may take, bytes: the paper image 96 KiB (asserted), the full
-    /// image 75 % of the chip (a goal: reported, see [`write_checked_hex_over`]).
+    /// Flash the image of this mode may take, bytes: the paper image 96 KiB, the full image 75 %
+    /// of the chip (both asserted by [`write_checked_hex_over`]).
     pub fn flash_limit(self) -> u32 {
         match self {
             FirmwareMode::Paper => PAPER_FLASH_LIMIT_BYTES,
@@ -402,26 +402,13 @@ pub fn write_checked_hex_over(path: &Path, mode: FirmwareMode, link: Link) -> Re
     let elf = build_image(mode, link)?;
     let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
     let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
-    // The paper image's limit is asserted. The full image's 75 % is a goal that the USB stack
-    // pushed it past without any change to the estimator: reported, not refused, so that the
-    // image still builds while the estimator's share is worked on.
-    let over = image.flash_bytes().saturating_sub(mode.flash_limit());
-    match mode {
-        FirmwareMode::Paper => ensure!(
-            over == 0,
-            "the paper image takes {} B of flash, more than its limit of {} B",
-            image.flash_bytes(),
-            mode.flash_limit()
-        ),
-        FirmwareMode::Full if over > 0 => eprintln!(
-            "warning: the full image takes {} B of flash, {over} B over its goal of {} B \
-             (75 % of {} KiB)",
-            image.flash_bytes(),
-            mode.flash_limit(),
-            FLASH_SIZE / 1024
-        ),
-        FirmwareMode::Full => {}
-    }
+    // Both limits are asserted: nothing is written for an image over its limit.
+    ensure!(
+        image.flash_bytes() <= mode.flash_limit(),
+        "the {mode:?} image takes {} B of flash, more than its limit of {} B",
+        image.flash_bytes(),
+        mode.flash_limit()
+    );
     let mut handlers: Vec<&str> = HANDLERS.iter().map(|(n, _)| *n).collect();
     let label = match link {
         Link::Usb => {

@@ -1,23 +1,20 @@
 //! The application's tests: the main loop against counting filters and simulated boards
-//! (`main_loop`, `long_steps`), and with the real estimator (`with_core`, `set_config`).
+//! (`main_loop`, `long_steps`), and with the real estimator (`with_core`, `set_config`); with
+//! the slot lock in `locked`. What they share (sink, sampler drive, IMU, estimate, decoding)
+//! is in `support`.
 
 use super::*;
 
+mod support;
+
 mod main_loop {
+    use super::support::{
+        Sink, device_msgs as decode_all, drive_sampler, level_imu, still_estimate,
+    };
     use super::*;
     use inlock_core::{Estimate, ImuSample, OpticalFrame};
     use inlock_wire::{Frame, HostMsg};
     use std::collections::VecDeque;
-
-    /// A sink that keeps every byte (shared with the `with_core` tests).
-    #[derive(Debug, Default)]
-    pub(super) struct Sink(pub(super) Vec<u8>);
-    impl ByteSink for Sink {
-        fn push_all(&mut self, b: &[u8]) -> bool {
-            self.0.extend_from_slice(b);
-            true
-        }
-    }
 
     type SharedClock = std::rc::Rc<std::cell::Cell<u64>>;
 
@@ -41,17 +38,8 @@ mod main_loop {
         fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
             self.clock.set(self.clock.get() + self.step_cost_us);
             self.optical.push(*f);
-            Estimate {
-                t_us: f.t_us,
-                position_m: [self.optical.len() as f32, 0.0, self.imu as f32],
-                velocity_body_m_s: [0.0; 2],
-                q_wxyz: [1.0, 0.0, 0.0, 0.0],
-                position_cov_m2: [0.0; 9],
-                yaw_var_rad2: 0.0,
-                yaw_xy_cov_m_rad: [0.0; 2],
-                tilt_var_rad2: 0.0,
-                health: Health::INITIALISED,
-            }
+            let position = [self.optical.len() as f32, 0.0, self.imu as f32];
+            still_estimate(f.t_us, position, Health::INITIALISED)
         }
     }
 
@@ -86,32 +74,6 @@ mod main_loop {
         }
     }
 
-    /// Runs `sampler` for `us` from `*t_us` (advanced) at [`SAMPLE_RATE_HZ`], LED
-    /// `(t - 1) / SLOT_US % 2` lit: channel `ch` reads `on[ch]` while its LED is lit and `off`
-    /// otherwise. Each slot the sampler closes goes to `slot`. (Shared by the simulated boards.)
-    pub(super) fn drive_sampler(
-        sampler: &mut SlotSampler,
-        t_us: &mut u64,
-        us: u64,
-        on: [u16; 6],
-        off: u16,
-        mut slot: impl FnMut(SlotResult),
-    ) {
-        let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
-        for _ in 0..us / period {
-            *t_us += period;
-            let led = ((*t_us - 1) / SLOT_US % 2) as usize;
-            let mut raw = [off; 6];
-            for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
-                if pin.led == led {
-                    raw[ch] = on[ch];
-                }
-            }
-            if let Some(s) = sampler.on_sample(raw, *t_us) {
-                slot(s);
-            }
-        }
-    }
     impl Board for SimBoard {
         fn now_us(&mut self) -> u64 {
             // Sampling time plus whatever the filter's steps cost.
@@ -128,24 +90,8 @@ mod main_loop {
                     ImuError::Missing
                 });
             }
-            Ok(ImuSample {
-                t_us,
-                gyro_rad_s: [0.0; 3],
-                accel_m_s2: [0.0, 0.0, 9.81],
-            })
+            Ok(level_imu(t_us))
         }
-    }
-
-    fn decode_all(bytes: &[u8]) -> Vec<DeviceMsg> {
-        bytes
-            .split_inclusive(|&b| b == 0)
-            .filter(|f| f.len() > 1)
-            .map(|f| {
-                inlock_wire::decode::<DeviceMsg>(f)
-                    .expect("every frame decodes")
-                    .msg
-            })
-            .collect()
     }
 
     fn run(app: &mut App<CountingFilter, Sink>, board: &mut SimBoard, ms: u64) {
@@ -414,7 +360,7 @@ mod long_steps {
     use std::collections::VecDeque;
     use std::rc::Rc;
 
-    use super::main_loop::{Sink, drive_sampler};
+    use super::support::{Sink, drive_sampler, level_imu, statuses_in, still_estimate};
 
     /// Queue depth of main.rs's SLOTS.
     const QUEUE: usize = SLOT_QUEUE;
@@ -469,11 +415,7 @@ mod long_steps {
             let mut rt = self.0.borrow_mut();
             let now = rt.t_us;
             rt.imu_reads.push((t_us, now));
-            Ok(ImuSample {
-                t_us,
-                gyro_rad_s: [0.0; 3],
-                accel_m_s2: [0.0, 0.0, 9.81],
-            })
+            Ok(level_imu(t_us))
         }
         fn slots_dropped(&mut self) -> u32 {
             self.0.borrow().dropped
@@ -505,17 +447,7 @@ mod long_steps {
             // A loop that never returns from poll() would run here forever: fail instead.
             assert!(rt.t_us < 10_000_000, "poll() did not return for 10 s");
             rt.advance(c);
-            Estimate {
-                t_us: f.t_us,
-                position_m: [0.0; 3],
-                velocity_body_m_s: [0.0; 2],
-                q_wxyz: [1.0, 0.0, 0.0, 0.0],
-                position_cov_m2: [0.0; 9],
-                yaw_var_rad2: 0.0,
-                yaw_xy_cov_m_rad: [0.0; 2],
-                tilt_var_rad2: 0.0,
-                health: Health::default(),
-            }
+            still_estimate(f.t_us, [0.0; 3], Health::default())
         }
         fn set_config(&mut self, _: &[u8]) -> Result<(), crate::hw::ConfigRejected> {
             Err(crate::hw::ConfigRejected::Malformed)
@@ -541,16 +473,7 @@ mod long_steps {
     }
 
     fn statuses(app: &mut App<TimedFilter, Sink>) -> Vec<inlock_wire::Status> {
-        app.link()
-            .sink_mut()
-            .0
-            .split_inclusive(|&b| b == 0)
-            .filter(|f| f.len() > 1)
-            .filter_map(|f| match inlock_wire::decode::<DeviceMsg>(f).unwrap().msg {
-                DeviceMsg::Status(s) => Some(s),
-                _ => None,
-            })
-            .collect()
+        statuses_in(&app.link().sink_mut().0)
     }
 
     #[test]
@@ -639,7 +562,7 @@ mod with_core {
     use crate::hw::{CoreFilter, config_hash};
     use inlock_core::{Calibration, Config};
 
-    use super::main_loop::Sink;
+    use super::support::Sink;
 
     #[test]
     fn set_config_round_trips_and_changes_the_hello_hash() {
@@ -704,7 +627,7 @@ mod set_config {
         std::collections::VecDeque,
     };
 
-    use super::main_loop::Sink;
+    use super::support::Sink;
 
     fn paper_setup() -> (Config, Calibration) {
         let cfg = Config::paper_default();
@@ -739,11 +662,7 @@ mod set_config {
     }
 
     fn messages<F: Filter>(app: &mut App<F, Sink>) -> Vec<DeviceMsg> {
-        let out = std::mem::take(&mut app.link().sink_mut().0);
-        out.split_inclusive(|&b| b == 0)
-            .filter(|f| f.len() > 1)
-            .map(|f| inlock_wire::decode::<DeviceMsg>(f).unwrap().msg)
-            .collect()
+        super::support::device_msgs(&std::mem::take(&mut app.link().sink_mut().0))
     }
 
     /// Sends `bytes` as a SetConfig; returns the Hello's config hash if one followed, and the
@@ -881,7 +800,7 @@ mod set_config {
         }
         fn advance(&mut self, us: u64) {
             let on = self.raw_on;
-            super::main_loop::drive_sampler(&mut self.sampler, &mut self.t_us, us, on, 0, |s| {
+            super::support::drive_sampler(&mut self.sampler, &mut self.t_us, us, on, 0, |s| {
                 self.slots.push_back(s)
             });
         }
@@ -895,11 +814,7 @@ mod set_config {
             self.slots.pop_front()
         }
         fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError> {
-            Ok(ImuSample {
-                t_us,
-                gyro_rad_s: [0.0; 3],
-                accel_m_s2: [0.0, 0.0, 9.81],
-            })
+            Ok(super::support::level_imu(t_us))
         }
     }
 

@@ -2,7 +2,7 @@
 //! dynamics) sampled at 4 kHz; the lock's fold runs in the "interrupt" (the board's sampling),
 //! its frame-end step in `poll`, joined by the same handoffs as on the Teensy.
 
-use super::main_loop::Sink;
+use super::support::{Sink, level_imu, statuses_in, still_estimate};
 use super::*;
 use crate::beacon::SlotSequence;
 use crate::handoff::{Handoff, Receiver, Sender};
@@ -91,17 +91,7 @@ impl Filter for Frames {
     }
     fn push_optical(&mut self, f: &OpticalFrame) -> Estimate {
         self.0.push(*f);
-        Estimate {
-            t_us: f.t_us,
-            position_m: [0.0; 3],
-            velocity_body_m_s: [0.0; 2],
-            q_wxyz: [1.0, 0.0, 0.0, 0.0],
-            position_cov_m2: [0.0; 9],
-            yaw_var_rad2: 0.0,
-            yaw_xy_cov_m_rad: [0.0; 2],
-            tilt_var_rad2: 0.0,
-            health: Health::INITIALISED,
-        }
+        still_estimate(f.t_us, [0.0; 3], Health::INITIALISED)
     }
     fn set_config(&mut self, _: &[u8]) -> Result<(), crate::hw::ConfigRejected> {
         Err(crate::hw::ConfigRejected::Malformed)
@@ -186,11 +176,7 @@ impl Board for BeaconBoard {
         self.lock.status()
     }
     fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError> {
-        Ok(ImuSample {
-            t_us,
-            gyro_rad_s: [0.0; 3],
-            accel_m_s2: [0.0, 0.0, 9.81],
-        })
+        Ok(level_imu(t_us))
     }
 }
 
@@ -421,14 +407,7 @@ fn the_status_frame_reports_the_lock_and_the_dark_levels() {
 
 /// The status frames queued in the sink (emptied).
 fn statuses(app: &mut App<Frames, Sink>) -> Vec<inlock_wire::Status> {
-    let out = std::mem::take(&mut app.link().sink_mut().0);
-    out.split_inclusive(|&b| b == 0)
-        .filter(|f| f.len() > 1)
-        .filter_map(|f| match inlock_wire::decode::<DeviceMsg>(f).unwrap().msg {
-            DeviceMsg::Status(s) => Some(s),
-            _ => None,
-        })
-        .collect()
+    statuses_in(&std::mem::take(&mut app.link().sink_mut().0))
 }
 
 #[test]

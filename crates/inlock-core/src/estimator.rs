@@ -162,6 +162,22 @@ impl Estimator {
         e
     }
 
+    /// Feeds one optical frame with the end time of each LED's slot, µs (the wire's
+    /// `slot_end_us`): full mode takes each LED's measurement time from them where they give it
+    /// ([`crate::full::config::stamped_led_times`]), else its configured offsets. What the device,
+    /// the host's replay and the twin's recorder all call, so that their estimates agree bit for
+    /// bit.
+    pub fn push_optical_stamped(
+        &mut self,
+        frame: &OpticalFrame,
+        slot_end_us: [u64; crate::MAX_LEDS],
+    ) -> Estimate {
+        match crate::full::config::stamped_led_times(frame.t_us, slot_end_us, frame.led_count) {
+            Some(t) => self.push_optical_timed(frame, &t),
+            None => self.push_optical(frame),
+        }
+    }
+
     /// Feeds one input; returns an estimate after optical frames.
     pub fn push(&mut self, input: &Input) -> Option<Estimate> {
         match input {

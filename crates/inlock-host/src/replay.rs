@@ -18,12 +18,13 @@ pub struct Replayed {
 pub fn run(rec: &Recording, est: &mut Estimator) -> Vec<Replayed> {
     let mut out = Vec::new();
     for f in rec.frames() {
-        let input = match &f.frame.msg {
-            DeviceMsg::Imu(m) => Input::Imu((*m).into()),
-            DeviceMsg::Optical(m) => Input::Optical((*m).into()),
+        // Optical frames with their slot end times, as the device feeds its estimator.
+        let estimate = match &f.frame.msg {
+            DeviceMsg::Imu(m) => est.push(&Input::Imu((*m).into())),
+            DeviceMsg::Optical(m) => Some(est.push_optical_stamped(&(*m).into(), m.slot_end_us)),
             _ => continue,
         };
-        if let Some(estimate) = est.push(&input) {
+        if let Some(estimate) = estimate {
             out.push(Replayed {
                 receive_time_ns: f.receive_time_ns,
                 estimate,

@@ -160,7 +160,7 @@ pub fn write_recording(
                 )?;
                 frames_sent += 1;
                 if let Some(e) = est.as_mut() {
-                    let mut m: EstimateMsg = e.push_optical(f).into();
+                    let mut m: EstimateMsg = e.push_optical_stamped(f, *ends).into();
                     m.health |= health;
                     emit(&mut w, f.t_us * 1000, DeviceMsg::Estimate(m))?;
                     frames_sent += 1;

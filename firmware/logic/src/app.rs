@@ -396,7 +396,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
             board.feed_watchdog();
         }
         let (mut est, t0, t1) = timed(board, &mut self.steps, || {
-            self.filter.push_optical(&f.frame)
+            self.filter.push_optical_stamped(&f.frame, f.slot_end_us)
         });
         // A frame processed more than a slot after it closed held up the next one.
         let late = t1.saturating_sub(closed_us) > SLOT_US;

@@ -58,6 +58,16 @@ pub trait Filter {
     fn push_imu(&mut self, sample: &ImuSample) -> Health;
     /// One optical frame; returns the estimate after it.
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate;
+    /// One optical frame with each LED's slot end time, µs, from which full mode takes the
+    /// LEDs' measurement times (`inlock_core::Estimator::push_optical_stamped`); a filter without
+    /// use for them takes the frame alone.
+    fn push_optical_stamped(
+        &mut self,
+        frame: &OpticalFrame,
+        _slot_end_us: [u64; inlock_core::MAX_LEDS],
+    ) -> Estimate {
+        self.push_optical(frame)
+    }
     /// Replaces the configuration from its postcard bytes, or says why not.
     fn set_config(&mut self, postcard: &[u8]) -> Result<(), ConfigRejected>;
     /// The estimator mode running, for the log (`"paper"`, `"full"`), if the filter has modes.
@@ -185,6 +195,13 @@ impl<F: Filter + ?Sized> Filter for &mut F {
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate {
         (**self).push_optical(frame)
     }
+    fn push_optical_stamped(
+        &mut self,
+        frame: &OpticalFrame,
+        slot_end_us: [u64; inlock_core::MAX_LEDS],
+    ) -> Estimate {
+        (**self).push_optical_stamped(frame, slot_end_us)
+    }
     fn set_config(&mut self, postcard: &[u8]) -> Result<(), ConfigRejected> {
         (**self).set_config(postcard)
     }
@@ -199,6 +216,16 @@ impl Filter for CoreFilter {
     }
     fn push_optical(&mut self, frame: &OpticalFrame) -> Estimate {
         self.est.push_optical(frame)
+    }
+    // Paper mode ignores the LED times: the paper-only image keeps the plain call (and no f64
+    // arithmetic).
+    #[cfg(feature = "full")]
+    fn push_optical_stamped(
+        &mut self,
+        frame: &OpticalFrame,
+        slot_end_us: [u64; inlock_core::MAX_LEDS],
+    ) -> Estimate {
+        self.est.push_optical_stamped(frame, slot_end_us)
     }
     fn mode_name(&self) -> Option<&'static str> {
         Some(mode_name(self.mode()))

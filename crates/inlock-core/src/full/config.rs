@@ -184,6 +184,21 @@ impl FullConfig {
     }
 }
 
+/// Each LED's measurement time from a frame's own slot end times, when they say it: time
+/// multiplexing with two or more LEDs whose last slot ends after the first (the lock's frames, the
+/// twin's, and a free-running receiver's when it found each LED in its own slot). `None`
+/// otherwise (one LED, frequency division, or a free-running frame whose LEDs' best windows came
+/// out of order): the configured fixed offsets then stand.
+pub fn stamped_led_times(
+    t_us: u64,
+    slot_end_us: [u64; MAX_LEDS],
+    led_count: u8,
+) -> Option<[f32; MAX_LEDS]> {
+    let n = usize::from(led_count).min(MAX_LEDS);
+    (n >= 2 && slot_end_us[n - 1] > slot_end_us[0])
+        .then(|| led_time_offsets(t_us, slot_end_us, led_count))
+}
+
 /// The measurement time of each LED relative to its frame's timestamp, s, from one frame's slot
 /// end times, µs (time multiplexing: the middle of each LED's slot; zeros under frequency
 /// division): what [`FullConfig::led_time_offset_s`] is set to for a recording or a device.
@@ -254,5 +269,34 @@ impl ModelCalibration {
             iterations: 0,
             verdict: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Equal to within the one f32 rounding of the µs-to-s product (2^-24 relative of 0.04 s).
+    fn close(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 3e-9)
+    }
+
+    #[test]
+    fn stamped_led_times_follow_the_slot_ends_where_they_say_it() {
+        let t = 1_000_000u64;
+        // A locked frame: each LED's slot end is its measurement time plus half a 15 ms slot.
+        let locked = stamped_led_times(t, [t - 7_500, t + 7_500, 0], 2).expect("multiplexed");
+        assert!(close(&locked, &[-0.015, 0.0, 0.0]), "{locked:?}");
+        // The twin's and the free-running receiver's: slot ends, measured at the middles.
+        let ends = stamped_led_times(t, [t - 15_000, t, 0], 2).expect("multiplexed");
+        assert!(close(&ends, &[-0.0225, -0.0075, 0.0]), "{ends:?}");
+        assert_eq!(ends, led_time_offsets(t, [t - 15_000, t, 0], 2));
+        // Three LEDs.
+        let three = stamped_led_times(t, [t - 30_000, t - 15_000, t], 3).expect("multiplexed");
+        assert!(close(&three, &[-0.0375, -0.0225, -0.0075]), "{three:?}");
+        // One LED, frequency division (equal ends), LEDs out of order: the fixed offsets stand.
+        assert_eq!(stamped_led_times(t, [t, 0, 0], 1), None);
+        assert_eq!(stamped_led_times(t, [t, t, 0], 2), None);
+        assert_eq!(stamped_led_times(t, [t, t - 15_000, 0], 2), None);
     }
 }

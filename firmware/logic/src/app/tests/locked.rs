@@ -82,10 +82,18 @@ impl Beacon {
     }
 }
 
-/// Keeps every optical frame.
+/// Keeps every optical frame, and the slot end times the application handed with it.
 #[derive(Default)]
-struct Frames(Vec<OpticalFrame>);
+struct Frames(Vec<OpticalFrame>, Vec<[u64; inlock_core::MAX_LEDS]>);
 impl Filter for Frames {
+    fn push_optical_stamped(
+        &mut self,
+        f: &OpticalFrame,
+        ends: [u64; inlock_core::MAX_LEDS],
+    ) -> Estimate {
+        self.1.push(ends);
+        self.push_optical(f)
+    }
     fn push_imu(&mut self, _: &ImuSample) -> Health {
         Health::default()
     }
@@ -259,6 +267,42 @@ fn locks_over_the_frame_and_the_clock_range_and_averages_the_settled_slots() {
                 assert!((d - DARK_V).abs() < 0.002, "dark {d} V, offset {DARK_V} V");
             }
         }
+    }
+}
+
+#[test]
+fn locked_frames_hand_the_estimator_each_leds_measurement_time() {
+    // What full mode takes as each LED's time (`stamped_led_times`) is its settled window's
+    // middle: LED1's a slot before LED2's, which is the frame's timestamp.
+    for e in [-150e-6, 150e-6] {
+        let mut board = BeaconBoard::new(Beacon::new(0.27 * 45_000.0, e));
+        let mut app = App::new(Frames::default(), Sink::default(), 0, 1, 2);
+        let at = run(&mut app, &mut board, 2_000, 1).expect("locks");
+        let Frames(frames, ends) = &app.filter;
+        assert_eq!(
+            frames.len(),
+            ends.len(),
+            "every frame went through the stamped call"
+        );
+        let mut checked = 0;
+        for (f, end) in frames
+            .iter()
+            .zip(ends)
+            .filter(|(f, _)| f.t_us > at + 100_000)
+        {
+            let t = inlock_core::full::config::stamped_led_times(f.t_us, *end, f.led_count)
+                .expect("a locked frame says its LED times");
+            // One slot of the beacon's clock apart, within the sample grid (one 250 µs sample).
+            let slot_s = SLOT_US as f64 * 1e-6 / (1.0 + e);
+            assert!(
+                (f64::from(t[0]) + slot_s).abs() <= 250e-6,
+                "LED1 at {} s",
+                t[0]
+            );
+            assert!(f64::from(t[1]).abs() <= 250e-6, "LED2 at {} s", t[1]);
+            checked += 1;
+        }
+        assert!(checked >= 20, "{checked} locked frames");
     }
 }
 

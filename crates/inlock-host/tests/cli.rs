@@ -1,13 +1,12 @@
 //! The `inlock` command from the outside: help, export columns, estimate's bit-identity report,
 //! attitude accuracy on real IMU data, and errors that name the file.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use inlock_core::{Calibration, Config, Estimator, Input};
 use inlock_host::recording::{GroundTruth, Recording, RecordingMeta, RecordingWriter};
+use inlock_test_device::frames::device_stream;
 use inlock_wire::{DeviceMsg, EstimateMsg, Frame, MAX_FRAME_LEN, encode};
 
 fn inlock(args: &[&str]) -> Output {
@@ -75,7 +74,7 @@ fn recording_with_estimates(path: &Path, tamper: Option<usize>) -> usize {
         w.write_raw(u64::from(seq) * 1000, &raw).unwrap();
         seq += 1;
     };
-    for f in common::device_stream(1200) {
+    for f in device_stream(1200) {
         let input = match f.msg {
             DeviceMsg::Imu(m) => Input::Imu(m.into()),
             DeviceMsg::Optical(m) => Input::Optical(m.into()),
@@ -144,7 +143,7 @@ fn estimate_reports_bit_identity_and_differences() {
 fn export_writes_the_documented_columns() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("e.mcap");
-    let frames = common::device_stream(400);
+    let frames = device_stream(400);
     let mut w = RecordingWriter::create(&path, &RecordingMeta::default()).unwrap();
     for (i, f) in frames.iter().enumerate() {
         w.write_raw(i as u64, &encode_frame(f)).unwrap();
@@ -406,7 +405,7 @@ fn info_reads_a_cut_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("cut.mcap");
     let mut w = RecordingWriter::create(&path, &RecordingMeta::default()).unwrap();
-    for (i, f) in common::device_stream(300).iter().enumerate() {
+    for (i, f) in device_stream(300).iter().enumerate() {
         w.write_raw(i as u64, &encode_frame(f)).unwrap();
     }
     w.finish().unwrap();

@@ -2,17 +2,17 @@
 //! the real `inlock record` binary reads the slave like a serial port, and the recording must
 //! hold every frame byte for byte; faults are counted by cause; an unplug is survived.
 
-mod common;
-
-use std::io::{ErrorKind, Write};
-use std::path::{Path, PathBuf};
+use std::io::ErrorKind;
+use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use inlock_host::recording::Recording;
+use inlock_test_device::frames::{device_stream, encode_all};
+use inlock_test_device::pty::{pair, write_all};
 use inlock_wire::{Chunk, DeviceMsg, ErrorCause, FrameAccumulator, decode};
 use rand::{Rng, SeedableRng};
-use serialport::{SerialPort, TTYPort};
+use serialport::TTYPort;
 
 /// The tests spawn recorders: one at a time, so no child inherits another test's pty (which
 /// would keep it alive past an "unplug").
@@ -20,50 +20,6 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial_guard() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn set_flags(fd: std::os::fd::RawFd, nonblocking: bool) {
-    // SAFETY: plain fcntl calls on a file descriptor this test owns.
-    unsafe {
-        assert!(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) == 0);
-        if nonblocking {
-            let fl = libc::fcntl(fd, libc::F_GETFL);
-            assert!(libc::fcntl(fd, libc::F_SETFL, fl | libc::O_NONBLOCK) == 0);
-        }
-    }
-}
-
-fn pair() -> (TTYPort, TTYPort, PathBuf) {
-    use std::os::fd::AsRawFd;
-    // Our slave handle takes no lock, so the recorder can open the slave by name exclusively.
-    let (mut master, slave) = TTYPort::pair().expect("openpty");
-    // Not inherited by the recorder (it must see the hang-up when we drop the master), and
-    // never blocking in write (the loop below waits instead).
-    set_flags(master.as_raw_fd(), true);
-    set_flags(slave.as_raw_fd(), false);
-    master.set_timeout(Duration::from_secs(2)).unwrap();
-    let name = PathBuf::from(slave.name().expect("slave has a name"));
-    (master, slave, name)
-}
-
-/// Writes all of `bytes`, retrying while the pty's buffer is full.
-fn write_all(master: &mut TTYPort, mut bytes: &[u8]) {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while !bytes.is_empty() {
-        match master.write(bytes) {
-            Ok(n) => bytes = &bytes[n..],
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                ) =>
-            {
-                assert!(Instant::now() < deadline, "the recorder stopped reading");
-                std::thread::sleep(Duration::from_millis(1));
-            }
-            Err(e) => panic!("writing the pty: {e}"),
-        }
-    }
 }
 
 fn spawn_record(port: &Path, out: &Path) -> Child {
@@ -130,7 +86,7 @@ fn thousands_of_frames_come_back_byte_identical() {
     let out = dir.path().join("pty.mcap");
     let (mut master, _slave, name) = pair();
     let child = spawn_record(&name, &out);
-    let raws = common::encode_all(&common::device_stream(5000));
+    let raws = encode_all(&device_stream(5000));
     let mut stream = vec![0u8]; // the sender's start-of-stream delimiter
     for r in &raws {
         stream.extend_from_slice(r);
@@ -194,7 +150,7 @@ fn faults_are_counted_by_cause_and_no_good_frame_is_lost() {
     let out = dir.path().join("faults.mcap");
     let (mut master, _slave, name) = pair();
     let child = spawn_record(&name, &out);
-    let raws = common::encode_all(&common::device_stream(3000));
+    let raws = encode_all(&device_stream(3000));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
 
     // Build the faulty stream as a list of writes (a pause after some: the writer "closes
@@ -342,7 +298,7 @@ fn an_unplugged_device_is_waited_for_and_the_gap_marked() {
     let (mut master, slave, name) = pair();
     std::os::unix::fs::symlink(&name, &link).unwrap();
     let child = spawn_record(&link, &out);
-    let raws = common::encode_all(&common::device_stream(1000));
+    let raws = encode_all(&device_stream(1000));
     let mut first = vec![0u8];
     for r in &raws[..500] {
         first.extend_from_slice(r);
@@ -399,8 +355,8 @@ fn python_mcap_reads_what_inlock_record_wrote() {
     let out = dir.path().join("py.mcap");
     let (mut master, _slave, name) = pair();
     let child = spawn_record(&name, &out);
-    let frames = common::device_stream(2000);
-    let raws = common::encode_all(&frames);
+    let frames = device_stream(2000);
+    let raws = encode_all(&frames);
     let mut stream = vec![0u8];
     for r in &raws {
         stream.extend_from_slice(r);

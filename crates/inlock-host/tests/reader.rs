@@ -1,10 +1,9 @@
 //! `FrameReader` over arbitrary `Read` implementations and arbitrary bytes.
 
-mod common;
-
 use std::io::Read;
 
 use inlock_host::{Event, FrameReader};
+use inlock_test_device::frames::{device_stream, encode_all};
 use proptest::prelude::*;
 
 /// A reader that hands out its data in the given chunk sizes (cycled), like a serial port.
@@ -40,7 +39,7 @@ fn read_all<R: Read>(r: R) -> (Vec<Vec<u8>>, inlock_host::LinkStats) {
 
 #[test]
 fn reads_files_slices_and_chunked_streams_alike() {
-    let raws = common::encode_all(&common::device_stream(300));
+    let raws = encode_all(&device_stream(300));
     let stream = raws.concat();
     let (a, sa) = read_all(&stream[..]);
     let dir = tempfile::tempdir().unwrap();
@@ -61,7 +60,7 @@ fn reads_files_slices_and_chunked_streams_alike() {
 
 #[test]
 fn sequence_gaps_count_drops_and_restarts() {
-    let raws = common::encode_all(&common::device_stream(100));
+    let raws = encode_all(&device_stream(100));
     // Frames 10..15 lost; then the device restarts (sequence from 0 again).
     let mut s: Vec<u8> = raws[..10].concat();
     s.extend(raws[15..50].concat());
@@ -82,7 +81,7 @@ proptest! {
         noise in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..200), 20),
         sizes in proptest::collection::vec(1usize..300, 1..8),
     ) {
-        let raws = common::encode_all(&common::device_stream(20));
+        let raws = encode_all(&device_stream(20));
         let mut s = Vec::new();
         for (r, n) in raws.iter().zip(&noise) {
             s.extend_from_slice(n);

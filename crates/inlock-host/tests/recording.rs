@@ -1,11 +1,10 @@
 //! Recordings: write, read back, cut at arbitrary offsets, refuse foreign and damaged files.
 
-mod common;
-
 use std::path::Path;
 
 use inlock_host::recording::*;
 use inlock_host::scan;
+use inlock_test_device::frames::{device_stream, encode_all};
 use inlock_wire::{DeviceMsg, ErrorCause};
 
 fn meta() -> RecordingMeta {
@@ -27,7 +26,7 @@ fn truth(i: u64) -> GroundTruth {
 
 /// Writes `n` frames (ground truth after every third) and returns the raw frames.
 fn write(path: &Path, n: usize) -> Vec<Vec<u8>> {
-    let raws = common::encode_all(&common::device_stream(n));
+    let raws = encode_all(&device_stream(n));
     let mut w = RecordingWriter::create(path, &meta()).unwrap();
     for (i, raw) in raws.iter().enumerate() {
         w.write_raw(5_000 + i as u64 * 1000, raw).unwrap();
@@ -363,7 +362,7 @@ fn python_decodes_the_ground_truth_pose() {
 fn chunked_files_from_other_tools_read_too() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("chunked.mcap");
-    let raws = common::encode_all(&common::device_stream(200));
+    let raws = encode_all(&device_stream(200));
     {
         let f = std::io::BufWriter::new(std::fs::File::create(&p).unwrap());
         let mut w = mcap::WriteOptions::new()

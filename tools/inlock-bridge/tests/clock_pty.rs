@@ -6,14 +6,14 @@
 //! measured (the instant it wrote the frame).
 
 use std::collections::HashMap;
-use std::io::{ErrorKind, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use inlock_host::record::now_ns;
-use inlock_wire::{DeviceMsg, EstimateMsg, Frame, Hello, Imu, MAX_FRAME_LEN, PROTOCOL_VERSION};
-use serialport::{SerialPort, TTYPort};
+use inlock_test_device::frames::{encode_one, estimate};
+use inlock_test_device::pty::{pair, write_all};
+use inlock_wire::{DeviceMsg, Frame, Hello, Imu, PROTOCOL_VERSION};
 
 /// Device frame period, µs of true time: IMU at 100 Hz, an estimate with every third.
 const PERIOD_US: u64 = 10_000;
@@ -42,69 +42,15 @@ impl Drop for Kill {
     }
 }
 
-fn set_flags(fd: std::os::fd::RawFd, nonblocking: bool) {
-    // SAFETY: plain fcntl calls on a file descriptor this test owns.
-    unsafe {
-        assert!(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) == 0);
-        if nonblocking {
-            let fl = libc::fcntl(fd, libc::F_GETFL);
-            assert!(libc::fcntl(fd, libc::F_SETFL, fl | libc::O_NONBLOCK) == 0);
-        }
-    }
-}
-
-fn write_all(master: &mut TTYPort, mut bytes: &[u8]) {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !bytes.is_empty() {
-        match master.write(bytes) {
-            Ok(n) => bytes = &bytes[n..],
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                ) =>
-            {
-                assert!(Instant::now() < deadline, "the bridge stopped reading");
-                std::thread::sleep(Duration::from_micros(200));
-            }
-            Err(e) => panic!("writing the pty: {e}"),
-        }
-    }
-}
-
-fn encode(seq: u32, msg: DeviceMsg) -> Vec<u8> {
-    let mut buf = [0u8; MAX_FRAME_LEN];
-    inlock_wire::encode(&Frame { seq, msg }, &mut buf)
-        .expect("test frames encode")
-        .to_vec()
-}
-
-fn estimate(t_us: u64, k: u64) -> EstimateMsg {
-    let x = (k as f32 * 0.01).sin();
-    EstimateMsg {
-        t_us,
-        position_m: [0.5 * x, 0.9, 0.0],
-        velocity_body_m_s: [0.2, 0.0],
-        q_wxyz: [(x * 0.5).cos(), 0.0, 0.0, (x * 0.5).sin()],
-        position_cov_m2: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0],
-        yaw_var_rad2: 1e-3,
-        yaw_xy_cov_m_rad: [0.0; 2],
-        tilt_var_rad2: 1e-4,
-        health: 1,
-    }
-}
-
 /// Plays a device whose clock runs `ppm` off the host's for `RUN_S`; returns the bridge's
 /// recording and, per estimate's device time, the host time it was measured at.
 fn run(ppm: f64, dir: &Path) -> (PathBuf, HashMap<u64, u64>) {
-    use std::os::fd::AsRawFd;
-    let (mut master, slave) = TTYPort::pair().expect("openpty");
-    set_flags(master.as_raw_fd(), true);
-    set_flags(slave.as_raw_fd(), false);
-    let name = slave.name().expect("slave has a name");
+    let (mut master, slave, name) = pair();
     let out = dir.join(format!("clock{ppm:+}.mcap"));
     let child = Command::new(env!("CARGO_BIN_EXE_inlock-bridge"))
-        .args(["--port", &name, "--record"])
+        .arg("--port")
+        .arg(&name)
+        .arg("--record")
         .arg(&out)
         .args(["--duration", &format!("{}", RUN_S + 5.0)])
         .stdout(Stdio::null())
@@ -126,7 +72,7 @@ fn run(ppm: f64, dir: &Path) -> (PathBuf, HashMap<u64, u64>) {
         led_count: 2,
         optical_scheme: 0,
     });
-    write_all(&mut master, &encode(seq, hello));
+    write_all(&mut master, &encode_one(&Frame { seq, msg: hello }));
     // The device clock: an arbitrary epoch, then (1 + ppm·1e-6) device µs per host µs.
     let device_epoch_us = 7_000_000.0;
     let start_ns = now_ns();
@@ -153,7 +99,7 @@ fn run(ppm: f64, dir: &Path) -> (PathBuf, HashMap<u64, u64>) {
                 accel_m_s2: [0.0, 0.0, 9.81],
             })
         };
-        write_all(&mut master, &encode(seq, msg));
+        write_all(&mut master, &encode_one(&Frame { seq, msg }));
         k += 1;
     }
     // Ctrl-C's way out: the bridge closes the recording on SIGINT.

@@ -1,7 +1,23 @@
-//! Shared helpers of the host tests: synthetic device frames.
-#![allow(dead_code)]
+//! Plausible device frames, for tests that play the device.
 
 use inlock_wire::*;
+
+/// The estimate a test device sends for its `k`-th optical frame at `t_us`: a robot swaying
+/// along x and in heading, with a small position and heading variance.
+pub fn estimate(t_us: u64, k: u64) -> EstimateMsg {
+    let x = (k as f32 * 0.01).sin();
+    EstimateMsg {
+        t_us,
+        position_m: [0.5 * x, 0.9, 0.0],
+        velocity_body_m_s: [0.2, 0.0],
+        q_wxyz: [(x * 0.5).cos(), 0.0, 0.0, (x * 0.5).sin()],
+        position_cov_m2: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0],
+        yaw_var_rad2: 1e-3,
+        yaw_xy_cov_m_rad: [0.0; 2],
+        tilt_var_rad2: 0.0,
+        health: 1,
+    }
+}
 
 /// A plausible device stream: a Hello, then per 30 ms three IMU samples, an optical frame and
 /// an estimate; a status every 33 optical frames and a log line now and then.
@@ -45,20 +61,7 @@ pub fn device_stream(n_frames: usize) -> Vec<Frame<DeviceMsg>> {
                 amplitude_v: [0.8 + x, 0.6, 0.0, 0.75, 0.55 - x * 0.1, 0.0, 0.7, 0.5, 0.0],
             }),
         );
-        push(
-            &mut out,
-            DeviceMsg::Estimate(EstimateMsg {
-                t_us: t + 30_000,
-                position_m: [0.5 * x, 0.9, 0.0],
-                velocity_body_m_s: [0.2, 0.0],
-                q_wxyz: [(x * 0.5).cos(), 0.0, 0.0, (x * 0.5).sin()],
-                position_cov_m2: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0],
-                yaw_var_rad2: 1e-3,
-                yaw_xy_cov_m_rad: [0.0; 2],
-                tilt_var_rad2: 0.0,
-                health: 1,
-            }),
-        );
+        push(&mut out, DeviceMsg::Estimate(estimate(t + 30_000, k)));
         if k % 33 == 32 {
             push(
                 &mut out,
@@ -86,13 +89,15 @@ pub fn device_stream(n_frames: usize) -> Vec<Frame<DeviceMsg>> {
     out
 }
 
+/// The complete wire frame (delimiter included) of `frame`.
+pub fn encode_one(frame: &Frame<DeviceMsg>) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    encode(frame, &mut buf)
+        .expect("test frames encode")
+        .to_vec()
+}
+
 /// Complete wire frames (delimiter included) of `frames`.
 pub fn encode_all(frames: &[Frame<DeviceMsg>]) -> Vec<Vec<u8>> {
-    frames
-        .iter()
-        .map(|f| {
-            let mut buf = [0u8; MAX_FRAME_LEN];
-            encode(f, &mut buf).expect("test frames encode").to_vec()
-        })
-        .collect()
+    frames.iter().map(encode_one).collect()
 }

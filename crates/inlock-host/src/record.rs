@@ -1,9 +1,12 @@
-//! The recording loop: read a link, verify, write every frame to a recording, survive noise and
-//! unplugs. Generic over the link so tests drive it with pseudo-terminals or in-memory streams.
+//! The link loop: read a link, verify, hand every frame to a sink (a recording, or the bridge's
+//! outputs, which record too), survive noise and unplugs. Generic over the link so tests drive
+//! it with pseudo-terminals or in-memory streams.
 
 use std::io::{self, Read};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+use inlock_wire::{DeviceMsg, ErrorCause, Frame};
 
 use crate::reader::{Event, FrameReader, LinkStats};
 use crate::recording::{LinkEvent, RecordingError, RecordingWriter};
@@ -37,6 +40,64 @@ impl Link for SerialLink {
     }
     fn name(&self) -> String {
         format!("serial:{}", self.path.display())
+    }
+}
+
+/// Where [`record`] puts what the link delivers, in arrival order. Only the sink's file can
+/// fail; the link's bytes never do.
+pub trait FrameSink {
+    /// A verified frame, `raw` as received (delimiter included), that arrived at `at_ns`.
+    fn frame(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        frame: &Frame<DeviceMsg>,
+    ) -> Result<(), RecordingError>;
+    /// Bytes that failed verification: why (`cause`, `error`) and how many there were.
+    fn rejected(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        cause: ErrorCause,
+        error: &str,
+        len: usize,
+    ) -> Result<(), RecordingError>;
+    /// The link connected, went away or came back.
+    fn link_event(&mut self, event: &LinkEvent) -> Result<(), RecordingError>;
+    /// Nothing arrived within the link's read timeout, or the link is away: time for periodic
+    /// work.
+    fn idle(&mut self, _now_ns: u64) -> Result<(), RecordingError> {
+        Ok(())
+    }
+    /// Makes what was handed over durable (every `flush_every`, after a disconnect, at the
+    /// end).
+    fn flush(&mut self) -> Result<(), RecordingError>;
+}
+
+impl FrameSink for RecordingWriter {
+    fn frame(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        frame: &Frame<DeviceMsg>,
+    ) -> Result<(), RecordingError> {
+        self.write_frame(at_ns, raw, frame)
+    }
+    fn rejected(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        cause: ErrorCause,
+        error: &str,
+        len: usize,
+    ) -> Result<(), RecordingError> {
+        self.write_rejected(at_ns, raw, cause, error, len)
+    }
+    fn link_event(&mut self, event: &LinkEvent) -> Result<(), RecordingError> {
+        self.write_link_event(event)
+    }
+    fn flush(&mut self) -> Result<(), RecordingError> {
+        RecordingWriter::flush(self)
     }
 }
 
@@ -75,7 +136,7 @@ pub enum StopReason {
     Disconnected,
 }
 
-/// Errors of [`record`]: only the file can stop a recording, never the link's bytes.
+/// Errors of [`record`]: only the sink's file can stop it, never the link's bytes.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The first open failed.
@@ -99,11 +160,11 @@ pub fn now_ns() -> u64 {
         .unwrap_or(0)
 }
 
-/// Records from `link` into `writer` until `stop`, the duration, or (without reconnecting) a
-/// disconnect. `status` is called every `flush_every` with the counters and the elapsed time.
-pub fn record<L: Link>(
+/// Reads `link` into `sink` until `stop`, the duration, or (without reconnecting) a disconnect.
+/// `status` is called every `flush_every` with the counters and the elapsed time.
+pub fn record<L: Link, S: FrameSink>(
     link: &mut L,
-    writer: &mut RecordingWriter,
+    sink: &mut S,
     stop: &AtomicBool,
     opts: &RecordOptions,
     mut status: impl FnMut(&LinkStats, Duration),
@@ -113,7 +174,7 @@ pub fn record<L: Link>(
         link: name.clone(),
         source,
     })?;
-    writer.write_link_event(&LinkEvent {
+    sink.link_event(&LinkEvent {
         receive_time_ns: now_ns(),
         kind: "connected".into(),
         detail: name.clone(),
@@ -130,13 +191,13 @@ pub fn record<L: Link>(
             break StopReason::Duration;
         }
         if last_flush.elapsed() >= opts.flush_every {
-            writer.flush()?;
+            sink.flush()?;
             status(reader.stats(), start.elapsed());
             last_flush = Instant::now();
         }
         let lost = match reader.next_event() {
             Ok(Event::Frame { raw, frame }) => {
-                writer.write_frame(now_ns(), raw, &frame)?;
+                sink.frame(now_ns(), raw, &frame)?;
                 None
             }
             Ok(Event::Rejected {
@@ -148,10 +209,13 @@ pub fn record<L: Link>(
                 let text = error
                     .map(|e| e.to_string())
                     .unwrap_or_else(|| format!("{len} bytes before a delimiter"));
-                writer.write_rejected(now_ns(), raw, cause, &text, len)?;
+                sink.rejected(now_ns(), raw, cause, &text, len)?;
                 None
             }
-            Ok(Event::Idle) => None,
+            Ok(Event::Idle) => {
+                sink.idle(now_ns())?;
+                None
+            }
             Ok(Event::Eof) => Some("end of stream".to_string()),
             Err(e) => Some(e.to_string()),
         };
@@ -161,7 +225,7 @@ pub fn record<L: Link>(
         let partial = reader.discard_partial();
         reader.stats_mut().disconnects += 1;
         if partial > 0 {
-            writer.write_rejected(
+            sink.rejected(
                 now_ns(),
                 &[],
                 inlock_wire::ErrorCause::Truncated,
@@ -169,13 +233,13 @@ pub fn record<L: Link>(
                 partial,
             )?;
         }
-        writer.write_link_event(&LinkEvent {
+        sink.link_event(&LinkEvent {
             receive_time_ns: now_ns(),
             kind: "disconnected".into(),
             detail: format!("{name}: {why}"),
             gap_s: None,
         })?;
-        writer.flush()?;
+        sink.flush()?;
         status(reader.stats(), start.elapsed());
         if !opts.reconnect {
             break StopReason::Disconnected;
@@ -188,9 +252,10 @@ pub fn record<L: Link>(
                 break 'outer StopReason::Duration;
             }
             std::thread::sleep(opts.reconnect_poll);
+            sink.idle(now_ns())?;
             if let Ok(port) = link.open() {
                 reader.replace_inner(port);
-                writer.write_link_event(&LinkEvent {
+                sink.link_event(&LinkEvent {
                     receive_time_ns: now_ns(),
                     kind: "reconnected".into(),
                     detail: name.clone(),
@@ -200,7 +265,7 @@ pub fn record<L: Link>(
             }
         }
     };
-    writer.flush()?;
+    sink.flush()?;
     let stats = reader.stats().clone();
     status(&stats, start.elapsed());
     Ok((reason, stats))

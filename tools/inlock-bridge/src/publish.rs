@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Result;
 use inlock_core::Health;
 use inlock_host::clock::ClockModel;
-use inlock_host::recording::{LinkEvent, RecordingWriter, device_time_us};
+use inlock_host::record::FrameSink;
+use inlock_host::recording::{LinkEvent, RecordingError, RecordingWriter, device_time_us};
 use inlock_host::ros2::{
     self, DiagnosticLevel, DiagnosticStatus, FrameConfig, Time, TransformStamped, pose::robot_pose,
 };
@@ -118,7 +118,7 @@ impl Publisher {
         clock_ns: u64,
         raw: &[u8],
         frame: &Frame<DeviceMsg>,
-    ) -> Result<()> {
+    ) -> Result<(), RecordingError> {
         let arrived = Instant::now();
         if let Some(w) = &mut self.writer {
             w.write_frame(arrival_ns, raw, frame)?;
@@ -204,41 +204,8 @@ impl Publisher {
         }
     }
 
-    /// Bytes that failed verification (recorded; counted in diagnostics).
-    pub fn on_rejected(
-        &mut self,
-        at_ns: u64,
-        raw: &[u8],
-        cause: ErrorCause,
-        error: &str,
-        len: usize,
-    ) -> Result<()> {
-        self.rejected += 1;
-        if let Some(w) = &mut self.writer {
-            w.write_rejected(at_ns, raw, cause, error, len)?;
-        }
-        self.tick(at_ns)
-    }
-
-    /// A link event (connected, disconnected, reconnected); recorded and flushed at once.
-    pub fn on_link_event(&mut self, kind: &str, detail: &str, gap_s: Option<f64>) -> Result<()> {
-        if kind == "disconnected" {
-            self.disconnects += 1;
-        }
-        if let Some(w) = &mut self.writer {
-            w.write_link_event(&LinkEvent {
-                receive_time_ns: inlock_host::record::now_ns(),
-                kind: kind.into(),
-                detail: detail.into(),
-                gap_s,
-            })?;
-            w.flush()?;
-        }
-        Ok(())
-    }
-
     /// Periodic work: diagnostics every second, flushing the recording.
-    pub fn tick(&mut self, now_ns: u64) -> Result<()> {
+    pub fn tick(&mut self, now_ns: u64) -> Result<(), RecordingError> {
         if now_ns.saturating_sub(self.last_flush_ns) >= FLUSH_EVERY_NS {
             if let Some(w) = &mut self.writer {
                 w.flush()?;
@@ -375,7 +342,7 @@ impl Publisher {
     }
 
     /// Closes the recording (summary, footer) and the servers; prints the latency figures.
-    pub fn finish(mut self) -> Result<Option<PathBuf>> {
+    pub fn finish(mut self) -> Result<Option<PathBuf>, RecordingError> {
         if !self.latency_ns.is_empty() {
             let mut l = Vec::from(std::mem::take(&mut self.latency_ns));
             l.sort_unstable();
@@ -394,6 +361,66 @@ impl Publisher {
         match self.writer.take() {
             Some(w) => Ok(Some(w.finish()?)),
             None => Ok(None),
+        }
+    }
+}
+
+/// A device read by [`inlock_host::record::record`]: frames go out as they arrive, and the
+/// link's comings and goings are recorded (flushed at once) and told on stderr.
+impl FrameSink for Publisher {
+    fn frame(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        frame: &Frame<DeviceMsg>,
+    ) -> Result<(), RecordingError> {
+        self.on_frame(at_ns, at_ns, raw, frame)
+    }
+
+    fn rejected(
+        &mut self,
+        at_ns: u64,
+        raw: &[u8],
+        cause: ErrorCause,
+        error: &str,
+        len: usize,
+    ) -> Result<(), RecordingError> {
+        self.rejected += 1;
+        if let Some(w) = &mut self.writer {
+            w.write_rejected(at_ns, raw, cause, error, len)?;
+        }
+        self.tick(at_ns)
+    }
+
+    fn link_event(&mut self, event: &LinkEvent) -> Result<(), RecordingError> {
+        match (event.kind.as_str(), event.gap_s) {
+            ("disconnected", _) => {
+                self.disconnects += 1;
+                eprintln!(
+                    "inlock-bridge: the device went away ({}); waiting for it",
+                    event.detail
+                );
+            }
+            ("reconnected", Some(gap)) => {
+                eprintln!("inlock-bridge: {} is back after {gap:.1} s", event.detail);
+            }
+            _ => {}
+        }
+        if let Some(w) = &mut self.writer {
+            w.write_link_event(event)?;
+            w.flush()?;
+        }
+        Ok(())
+    }
+
+    fn idle(&mut self, now_ns: u64) -> Result<(), RecordingError> {
+        self.tick(now_ns)
+    }
+
+    fn flush(&mut self) -> Result<(), RecordingError> {
+        match &mut self.writer {
+            Some(w) => w.flush(),
+            None => Ok(()),
         }
     }
 }

@@ -5,9 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context as _, Result};
-use inlock_host::reader::{Event, FrameReader};
-use inlock_host::record::now_ns;
+use anyhow::Result;
+use inlock_host::record::{RecordOptions, SerialLink, StopReason, now_ns, record};
 use inlock_host::recording::{Recording, RecordingMeta};
 
 use crate::publish::Publisher;
@@ -74,14 +73,14 @@ impl Source {
         duration: Option<f64>,
         p: &mut Publisher,
     ) -> Result<String> {
-        let start = Instant::now();
-        let over = |start: Instant| duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d);
         match self {
             Source::Replay {
                 rec,
                 speed,
                 sim_time,
             } => {
+                let start = Instant::now();
+                let over = || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d);
                 let t0 = rec.frames[0].receive_time_ns;
                 for (i, f) in rec.frames.iter().enumerate() {
                     let due = Duration::from_secs_f64(
@@ -91,7 +90,7 @@ impl Source {
                         if stop.load(Ordering::Relaxed) {
                             return Ok(format!("stopped after {i} of {} frames", rec.frames.len()));
                         }
-                        if over(start) {
+                        if over() {
                             return Ok(format!("duration reached after {i} frames"));
                         }
                         let now = start.elapsed();
@@ -111,68 +110,24 @@ impl Source {
                 Ok(format!("recording ended after {} frames", rec.frames.len()))
             }
             Source::Serial { path, baud } => {
-                let open = || inlock_host::serial::open(path, *baud, Duration::from_millis(100));
-                let port = open().with_context(|| format!("cannot open {}", path.display()))?;
-                let mut reader = FrameReader::new(port);
-                p.on_link_event("connected", &self.name(), None)?;
-                loop {
-                    if stop.load(Ordering::Relaxed) {
-                        return Ok("stopped".into());
+                let mut link = SerialLink {
+                    path: path.clone(),
+                    baud: *baud,
+                    timeout: Duration::from_millis(100),
+                };
+                let opts = RecordOptions {
+                    duration: duration.map(Duration::from_secs_f64),
+                    ..RecordOptions::default()
+                };
+                let (reason, stats) = record(&mut link, p, stop, &opts, |_, _| {})?;
+                let frames = stats.frames;
+                Ok(match reason {
+                    StopReason::Stopped => format!("stopped after {frames} frames"),
+                    StopReason::Duration => format!("duration reached after {frames} frames"),
+                    StopReason::Disconnected => {
+                        format!("the device went away after {frames} frames")
                     }
-                    if over(start) {
-                        return Ok("duration reached".into());
-                    }
-                    let lost = match reader.next_event() {
-                        Ok(Event::Frame { raw, frame }) => {
-                            let t = now_ns();
-                            p.on_frame(t, t, raw, &frame)?;
-                            None
-                        }
-                        Ok(Event::Rejected {
-                            raw,
-                            cause,
-                            error,
-                            len,
-                        }) => {
-                            let text = error
-                                .map(|e| e.to_string())
-                                .unwrap_or_else(|| format!("{len} bytes before a delimiter"));
-                            p.on_rejected(now_ns(), raw, cause, &text, len)?;
-                            None
-                        }
-                        Ok(Event::Idle) => {
-                            p.tick(now_ns())?;
-                            None
-                        }
-                        Ok(Event::Eof) => Some("end of stream".to_string()),
-                        Err(e) => Some(e.to_string()),
-                    };
-                    let Some(why) = lost else { continue };
-                    eprintln!(
-                        "inlock-bridge: {} went away ({why}); waiting for it",
-                        path.display()
-                    );
-                    reader.discard_partial();
-                    p.on_link_event("disconnected", &format!("{}: {why}", self.name()), None)?;
-                    let lost_at = Instant::now();
-                    loop {
-                        if stop.load(Ordering::Relaxed) {
-                            return Ok("stopped while the device was away".into());
-                        }
-                        if over(start) {
-                            return Ok("duration reached while the device was away".into());
-                        }
-                        std::thread::sleep(Duration::from_millis(200));
-                        p.tick(now_ns())?;
-                        if let Ok(port) = open() {
-                            reader.replace_inner(port);
-                            let gap = lost_at.elapsed().as_secs_f64();
-                            eprintln!("inlock-bridge: {} is back after {gap:.1} s", path.display());
-                            p.on_link_event("reconnected", &self.name(), Some(gap))?;
-                            break;
-                        }
-                    }
-                }
+                })
             }
         }
     }

@@ -22,17 +22,19 @@ const PERIOD_US: u64 = 10_000;
 const RUN_S: f64 = 12.0;
 /// Stamps are judged once the model fits a slope (after `MIN_SLOPE_SPAN_S` of device time).
 const SETTLE_S: f64 = inlock_host::clock::MIN_SLOPE_SPAN_S + 0.5;
-/// Allowed median |stamp − true measurement time|: the model lowers its line onto the fastest
-/// arrivals, so a stamp is late by the pty's minimum latency (tens of µs) plus the fitted
-/// slope's error across the window. A model that ignored the drift would be off by 100 ppm ×
-/// the time since its fastest frame: about 380 µs in the middle of a window of 1024 frames
-/// at 133 frames/s.
+/// Allowed median |stamp − true measurement time|: the model lays its line on the lower
+/// envelope of the arrivals, so a stamp is late by the pty's minimum latency (tens of µs) plus
+/// the envelope's error (a few µs: `inlock_host::clock`'s burst test derives it). A model that
+/// ignored the drift would be off by 100 ppm × the time since its fastest frame: about 380 µs in
+/// the middle of a window of 1024 frames at 133 frames/s.
 const MEDIAN_BOUND_NS: f64 = 250_000.0;
 /// Allowed worst |stamp − true measurement time|: when the bridge's process is not scheduled
-/// for a while, a burst of late arrivals tilts the least-squares slope, and the newest stamps
-/// move by that tilt times their distance from the fastest frame. On an idle machine the worst
-/// stays near the median; with several builds sharing two cores it reached a few ms.
-const WORST_BOUND_NS: f64 = 5_000_000.0;
+/// for a while, the frames that waited arrive late together, but above the envelope, which they
+/// do not move. The envelope is off by at most about three times the latency, above the pty's
+/// minimum, of the fastest frame in each quarter of the window (`inlock_host::clock`'s burst
+/// test): only a bridge starved for most of a quarter window (330 frames, 2.5 s) comes near
+/// this bound.
+const WORST_BOUND_NS: f64 = 1_000_000.0;
 
 struct Kill(Child);
 impl Drop for Kill {

@@ -398,8 +398,6 @@ struct Walker<'a, 'b> {
     memo: HashMap<(u32, bool), Result<u32, String>>,
     /// Addresses on the current path (a repeat is a loop).
     on_path: Vec<u32>,
-    /// Functions called, by name.
-    calls: Vec<String>,
 }
 
 impl Walker<'_, '_> {
@@ -486,9 +484,6 @@ impl Walker<'_, '_> {
             None
         };
         if let Some(n) = length_reg.and_then(|r| self.constant_length(at, r)) {
-            if !self.calls.contains(&name.to_string()) {
-                self.calls.push(name.to_string());
-            }
             let aligned = name.ends_with('4') || name.ends_with('8');
             let per_byte = if aligned {
                 COPY_CYCLES_PER_WORD.div_ceil(4)
@@ -528,9 +523,6 @@ impl Walker<'_, '_> {
             .unwrap_or_else(|| format!("{target:#x}"));
         if is_panic(&name) {
             return Ok(0);
-        }
-        if !self.calls.contains(&name) {
-            self.calls.push(name.clone());
         }
         // A callee's own `cpsie` (nested section) does not end the caller's section: walk it
         // to its return.
@@ -605,7 +597,6 @@ pub fn sections(path: &std::path::Path) -> Result<Vec<Section>> {
             image: &image,
             memo: HashMap::new(),
             on_path: Vec::new(),
-            calls: Vec::new(),
         };
         let cycles = w.longest(addr, true, 0);
         out.push(Section {
@@ -658,7 +649,6 @@ mod tests {
             image: &image,
             memo: HashMap::new(),
             on_path: Vec::new(),
-            calls: Vec::new(),
         };
         let w8 = FLASH_WAIT;
         // cpsid 1, ldr 2, cmp 1, beq 4 (costed as taken either way), then the longer way on:
@@ -705,7 +695,6 @@ mod tests {
             image: &image,
             memo: HashMap::new(),
             on_path: Vec::new(),
-            calls: Vec::new(),
         };
         let r = w.longest(0x1000, true, 0);
         assert!(r.as_ref().is_err_and(|e| e.contains("loop")), "{r:?}");

@@ -4,18 +4,18 @@
 //!
 //! ```text
 //! CAL <ticks for LOOP_INSNS instructions> <ticks of an empty measurement>
-//! E <t_us> <19 f32 words as hex bits> <health hex> <optical ticks> <imu ticks> <imu samples>
+//! E <t_us> <22 f32 words as hex bits> <health hex> <optical ticks> <imu ticks> <imu samples>
 //! ...
 //! END <estimates> <stack peak bytes>
 //! ```
 //!
-//! Ticks are SysTick counts on the processor clock; under `-icount shift=0` QEMU advances virtual
-//! time 1 ns per instruction and the 25 MHz SysTick by one per 40 instructions, so the counts are
-//! deterministic. The CAL line measures a loop of known length so the host checks that ratio.
+//! Ticks are SysTick counts on the processor clock (src/systick.rs). The CAL line measures a
+//! loop of known length so the host checks the instructions per tick.
 
+use crate::line::Line;
 use crate::semihosting;
+use crate::systick::{self, elapsed, now};
 use core::fmt::Write;
-use cortex_m::peripheral::syst::SystClkSource;
 use inlock_core::{
     Calibration, Config, Estimate, Health, ImuSample, MAX_LEDS, OpticalFrame, PD_COUNT,
 };
@@ -35,26 +35,11 @@ const OUTPUT: &core::ffi::CStr = c"mcu-bench-output.txt";
 const MAGIC: &[u8; 8] = b"ILBENCH1";
 /// Instructions in the calibration loop: 2 per iteration (`subs`, `bne`) + 1 (`mov`).
 const LOOP_ITERATIONS: u32 = 100_000;
+/// The floats of an estimate: position 3, velocity 2, quaternion 4, position covariance 9, heading
+/// variance 1, heading-position covariances 2, tilt variance 1.
+const ESTIMATE_WORDS: usize = 22;
 /// Stack paint pattern for the peak-stack measurement.
 const PAINT: u32 = 0xA5A5_5A5A;
-
-/// A line being formatted (one estimate is under 200 characters).
-struct Line {
-    buf: [u8; 256],
-    len: usize,
-}
-
-impl Write for Line {
-    fn write_str(&mut self, s: &str) -> core::fmt::Result {
-        let b = s.as_bytes();
-        if self.len + b.len() > self.buf.len() {
-            return Err(core::fmt::Error);
-        }
-        self.buf[self.len..self.len + b.len()].copy_from_slice(b);
-        self.len += b.len();
-        Ok(())
-    }
-}
 
 /// Buffered sequential reader over a semihosting file.
 struct Input {
@@ -115,15 +100,6 @@ fn fail(out: Option<u32>, msg: &str) -> ! {
     semihosting::exit(2)
 }
 
-/// SysTick ticks elapsed from `start` to `end` (24-bit down counter).
-fn elapsed(start: u32, end: u32) -> u32 {
-    start.wrapping_sub(end) & 0x00FF_FFFF
-}
-
-fn now() -> u32 {
-    cortex_m::peripheral::SYST::get_current()
-}
-
 #[inline(never)]
 fn known_loop() {
     // SAFETY: a register-only countdown loop.
@@ -168,28 +144,57 @@ fn stack_peak(bottom: usize, painted_top: usize) -> usize {
     top - p
 }
 
+/// Every float of an estimate, as printed on its `E` line. The destructuring names every field,
+/// so a field added to `Estimate` does not build until it is printed (and compared on the host,
+/// `tools/inlock-mcu-bench`, in the same order).
+fn estimate_words(e: &Estimate) -> [u32; ESTIMATE_WORDS] {
+    let Estimate {
+        t_us: _,
+        position_m,
+        velocity_body_m_s,
+        q_wxyz,
+        position_cov_m2,
+        yaw_var_rad2,
+        yaw_xy_cov_m_rad,
+        tilt_var_rad2,
+        health: _,
+    } = e;
+    let (p, v, q, c) = (position_m, velocity_body_m_s, q_wxyz, position_cov_m2);
+    [
+        p[0],
+        p[1],
+        p[2],
+        v[0],
+        v[1],
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        c[0],
+        c[1],
+        c[2],
+        c[3],
+        c[4],
+        c[5],
+        c[6],
+        c[7],
+        c[8],
+        *yaw_var_rad2,
+        yaw_xy_cov_m_rad[0],
+        yaw_xy_cov_m_rad[1],
+        *tilt_var_rad2,
+    ]
+    .map(f32::to_bits)
+}
+
 fn write_estimate(out: u32, e: &Estimate, opt_ticks: u32, imu_ticks: u32, n_imu: u32) {
-    let mut line = Line {
-        buf: [0; 256],
-        len: 0,
-    };
-    let mut words = [0u32; 19];
-    let vals = e
-        .position_m
-        .iter()
-        .chain(e.velocity_body_m_s.iter())
-        .chain(e.q_wxyz.iter())
-        .chain(e.position_cov_m2.iter())
-        .chain(core::iter::once(&e.yaw_var_rad2));
-    for (w, v) in words.iter_mut().zip(vals) {
-        *w = v.to_bits();
-    }
+    let mut line = Line::new();
     let _ = write!(line, "E {}", e.t_us);
-    for w in words {
+    for w in estimate_words(e) {
         let _ = write!(line, " {w:08x}");
     }
     let _ = writeln!(line, " {:08x} {opt_ticks} {imu_ticks} {n_imu}", e.health.0);
-    semihosting::write(out, &line.buf[..line.len]);
+    semihosting::write(out, line.bytes());
 }
 
 /// Runs the whole benchmark with estimator `E` and exits QEMU.
@@ -212,10 +217,7 @@ pub fn run<E: Bench>() -> ! {
         Some(cp) => cp,
         None => fail(Some(out), "core peripherals taken"),
     };
-    cp.SYST.set_clock_source(SystClkSource::Core);
-    cp.SYST.set_reload(0x00FF_FFFF);
-    cp.SYST.clear_current();
-    cp.SYST.enable_counter();
+    systick::start(&mut cp.SYST);
 
     // Calibration: a loop of known instruction count, and the cost of a bare measurement.
     let t0 = now();
@@ -223,10 +225,7 @@ pub fn run<E: Bench>() -> ! {
     let t1 = now();
     let t2 = now();
     let t3 = now();
-    let mut line = Line {
-        buf: [0; 256],
-        len: 0,
-    };
+    let mut line = Line::new();
     let _ = writeln!(
         line,
         "CAL {} {} {}",
@@ -234,7 +233,7 @@ pub fn run<E: Bench>() -> ! {
         elapsed(t0, t1),
         elapsed(t2, t3)
     );
-    semihosting::write(out, &line.buf[..line.len]);
+    semihosting::write(out, line.bytes());
 
     if input.bytes::<8>().as_ref() != Some(MAGIC) {
         fail(Some(out), "bad magic");
@@ -320,28 +319,22 @@ pub fn run<E: Bench>() -> ! {
             _ => fail(Some(out), "bad record tag"),
         }
     }
-    let mut line = Line {
-        buf: [0; 256],
-        len: 0,
-    };
+    let mut line = Line::new();
     let _ = writeln!(
         line,
         "END {n_est} {}",
         stack_peak(stack_bottom, painted_top)
     );
-    semihosting::write(out, &line.buf[..line.len]);
+    semihosting::write(out, line.bytes());
     semihosting::exit(0)
 }
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
-    let mut line = Line {
-        buf: [0; 256],
-        len: 0,
-    };
+    let mut line = Line::new();
     let _ = writeln!(line, "PANIC {}", info.message());
     if let Some(h) = semihosting::open(OUTPUT, 9) {
-        semihosting::write(h, &line.buf[..line.len]);
+        semihosting::write(h, line.bytes());
     }
     semihosting::exit(3)
 }

@@ -10,48 +10,30 @@
 //!
 //! A frame is the 240 samples of one 60 ms beacon frame (the lock's search or tracking step runs
 //! in the sample that ends it, so the maximum per sample is that step). Instructions are SysTick
-//! ticks × 40 under `-icount shift=0` (see src/harness.rs). Run by `cargo xtask mcu-bench --lock`.
+//! ticks × 40 under `-icount shift=0` (src/systick.rs). Run by `cargo xtask mcu-bench --lock`.
 #![no_std]
 #![no_main]
 
+mod line;
 // Shared with the estimator harness, which also reads input files.
 #[allow(dead_code)]
 mod semihosting;
+mod systick;
 
 // Linked for its interrupt vector table only (see Cargo.toml).
 use mk20d7_pac as _;
 
 use core::fmt::Write;
-use cortex_m::peripheral::syst::SystClkSource;
 use inlock_fw_logic::beacon::{Multiplexing, SLOT_US, SlotSequence};
 use inlock_fw_logic::settled::SettledAverage;
 use inlock_fw_logic::slot_lock::{LockState, MAX_POSITIONS, SAMPLE_US, SlotLock};
+use line::Line;
+use systick::elapsed;
 
 /// Instructions per SysTick tick under `-icount shift=0` (1 ns per instruction, 25 MHz SysTick).
 const INSNS_PER_TICK: u32 = 40;
 /// Samples run: 10 s at 4 kHz.
 const SAMPLES: u32 = 40_000;
-
-struct Line {
-    buf: [u8; 256],
-    len: usize,
-}
-
-impl Write for Line {
-    fn write_str(&mut self, s: &str) -> core::fmt::Result {
-        let b = s.as_bytes();
-        if self.len + b.len() > self.buf.len() {
-            return Err(core::fmt::Error);
-        }
-        self.buf[self.len..self.len + b.len()].copy_from_slice(b);
-        self.len += b.len();
-        Ok(())
-    }
-}
-
-fn elapsed(start: u32, end: u32) -> u32 {
-    start.wrapping_sub(end) & 0x00FF_FFFF
-}
 
 #[cortex_m_rt::entry]
 fn main() -> ! {
@@ -61,10 +43,7 @@ fn main() -> ! {
     let Some(mut cp) = cortex_m::Peripherals::take() else {
         semihosting::exit(2)
     };
-    cp.SYST.set_clock_source(SystClkSource::Core);
-    cp.SYST.set_reload(0x00FF_FFFF);
-    cp.SYST.clear_current();
-    cp.SYST.enable_counter();
+    systick::start(&mut cp.SYST);
 
     let seq = SlotSequence::new(3, Multiplexing::Time);
     let mut lock = SlotLock::new(seq, 0.1);
@@ -104,11 +83,11 @@ fn main() -> ! {
         if beacon_pos >= frame_samples {
             beacon_pos -= frame_samples;
         }
-        let t0 = cortex_m::peripheral::SYST::get_current();
+        let t0 = systick::now();
         let info = lock.push(core::hint::black_box(&levels));
         let done = avg.push(&raw, &info, u64::from(k) * u64::from(SAMPLE_US));
         core::hint::black_box(done);
-        let ticks = elapsed(t0, cortex_m::peripheral::SYST::get_current());
+        let ticks = elapsed(t0, systick::now());
         total += u64::from(ticks);
         worst = worst.max(ticks);
         frame += ticks;
@@ -121,10 +100,7 @@ fn main() -> ! {
             locked_at = Some(k);
         }
     }
-    let mut line = Line {
-        buf: [0; 256],
-        len: 0,
-    };
+    let mut line = Line::new();
     let state = match lock.state() {
         LockState::Searching => "searching",
         LockState::Tracking => "tracking",
@@ -140,7 +116,7 @@ fn main() -> ! {
         total * u64::from(INSNS_PER_TICK) / u64::from(frames.max(1)),
         worst_frame * INSNS_PER_TICK,
     );
-    semihosting::write(out, &line.buf[..line.len]);
+    semihosting::write(out, line.bytes());
     semihosting::exit(if lock.state() == LockState::Locked {
         0
     } else {

@@ -7,7 +7,9 @@
 #![no_main]
 
 mod harness;
+mod line;
 mod semihosting;
+mod systick;
 
 // Linked for its interrupt vector table only (see Cargo.toml).
 use mk20d7_pac as _;

@@ -110,11 +110,77 @@ pub struct McuRun {
     pub stack_peak_bytes: u32,
 }
 
+/// Floats of an estimate on the harness's `E` line: position 3, velocity 2, quaternion 4,
+/// position covariance 9, heading variance 1, heading-position covariances 2, tilt variance 1
+/// (`firmware/qemu-bench/src/harness.rs`, `estimate_words`, prints them in this order).
+pub const ESTIMATE_WORDS: usize = 22;
+
+/// Every float of `e` as bits, in the harness's order. The destructuring names every field, so
+/// a field added to `Estimate` does not build until it is printed and compared.
+pub fn estimate_words(e: &Estimate) -> [u32; ESTIMATE_WORDS] {
+    let Estimate {
+        t_us: _,
+        position_m: p,
+        velocity_body_m_s: v,
+        q_wxyz: q,
+        position_cov_m2: c,
+        yaw_var_rad2,
+        yaw_xy_cov_m_rad: yxy,
+        tilt_var_rad2,
+        health: _,
+    } = e;
+    [
+        p[0],
+        p[1],
+        p[2],
+        v[0],
+        v[1],
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        c[0],
+        c[1],
+        c[2],
+        c[3],
+        c[4],
+        c[5],
+        c[6],
+        c[7],
+        c[8],
+        *yaw_var_rad2,
+        yxy[0],
+        yxy[1],
+        *tilt_var_rad2,
+    ]
+    .map(f32::to_bits)
+}
+
+/// The estimate at `t_us` with `health` whose floats are the bits `w` ([`estimate_words`]'s
+/// inverse).
+pub fn estimate_from_words(t_us: u64, w: &[u32; ESTIMATE_WORDS], health: Health) -> Estimate {
+    let f = w.map(f32::from_bits);
+    Estimate {
+        t_us,
+        position_m: [f[0], f[1], f[2]],
+        velocity_body_m_s: [f[3], f[4]],
+        q_wxyz: [f[5], f[6], f[7], f[8]],
+        position_cov_m2: [f[9], f[10], f[11], f[12], f[13], f[14], f[15], f[16], f[17]],
+        yaw_var_rad2: f[18],
+        yaw_xy_cov_m_rad: [f[19], f[20]],
+        tilt_var_rad2: f[21],
+        health,
+    }
+}
+
+/// Fields of an `E` line: the tag, `t_us`, the words, health and three counts.
+const E_LINE_FIELDS: usize = 2 + ESTIMATE_WORDS + 4;
+
 fn word(s: &str, what: &str) -> Result<u32> {
     u32::from_str_radix(s, 16).with_context(|| format!("{what}: `{s}` is not a hex word"))
 }
 
-/// Parses the harness output (format in `firmware/qemu-bench/src/main.rs`).
+/// Parses the harness output (format in `firmware/qemu-bench/src/harness.rs`).
 pub fn parse_output(text: &str) -> Result<McuRun> {
     let mut run = McuRun {
         cal_insns: 0,
@@ -133,29 +199,18 @@ pub fn parse_output(text: &str) -> Result<McuRun> {
                 run.cal_ticks = f[2].parse().with_context(at)?;
                 run.overhead_ticks = f[3].parse().with_context(at)?;
             }
-            Some("E") if f.len() == 25 => {
-                let mut w = [0f32; 19];
+            Some("E") if f.len() == E_LINE_FIELDS => {
+                let mut w = [0u32; ESTIMATE_WORDS];
                 for (k, v) in w.iter_mut().enumerate() {
-                    *v = f32::from_bits(word(f[2 + k], &at())?);
+                    *v = word(f[2 + k], &at())?;
                 }
-                let estimate = Estimate {
-                    t_us: f[1].parse().with_context(at)?,
-                    position_m: [w[0], w[1], w[2]],
-                    velocity_body_m_s: [w[3], w[4]],
-                    q_wxyz: [w[5], w[6], w[7], w[8]],
-                    position_cov_m2: w[9..18].try_into().expect("9 words"),
-                    yaw_var_rad2: w[18],
-                    // Not in the harness's output (reported-only variances; the words compared
-                    // are the ones above).
-                    yaw_xy_cov_m_rad: [0.0; 2],
-                    tilt_var_rad2: 0.0,
-                    health: Health(word(f[21], &at())?),
-                };
+                let health = Health(word(f[2 + ESTIMATE_WORDS], &at())?);
+                let estimate = estimate_from_words(f[1].parse().with_context(at)?, &w, health);
                 run.steps.push(McuStep {
                     estimate,
-                    optical_ticks: f[22].parse().with_context(at)?,
-                    imu_ticks: f[23].parse().with_context(at)?,
-                    imu_samples: f[24].parse().with_context(at)?,
+                    optical_ticks: f[3 + ESTIMATE_WORDS].parse().with_context(at)?,
+                    imu_ticks: f[4 + ESTIMATE_WORDS].parse().with_context(at)?,
+                    imu_samples: f[5 + ESTIMATE_WORDS].parse().with_context(at)?,
                 });
             }
             Some("END") if f.len() == 3 => {
@@ -285,7 +340,8 @@ pub fn full_mode_setup(
     (cfg, cal, source)
 }
 
-/// The first difference between the two runs, if any (bits of every float, health, time).
+/// The first difference between the two runs, if any: time, health and the bits of every float
+/// ([`estimate_words`]).
 pub fn compare(host: &[Estimate], mcu: &[Estimate]) -> Option<String> {
     if host.len() != mcu.len() {
         return Some(format!(
@@ -295,17 +351,7 @@ pub fn compare(host: &[Estimate], mcu: &[Estimate]) -> Option<String> {
         ));
     }
     for (i, (h, m)) in host.iter().zip(mcu).enumerate() {
-        let bits = |e: &Estimate| -> Vec<u32> {
-            e.position_m
-                .iter()
-                .chain(&e.velocity_body_m_s)
-                .chain(&e.q_wxyz)
-                .chain(&e.position_cov_m2)
-                .chain(std::iter::once(&e.yaw_var_rad2))
-                .map(|v| v.to_bits())
-                .collect()
-        };
-        if h.t_us != m.t_us || h.health != m.health || bits(h) != bits(m) {
+        if h.t_us != m.t_us || h.health != m.health || estimate_words(h) != estimate_words(m) {
             return Some(format!(
                 "estimate {i} (t = {} µs) differs:\n host {h:?}\n mcu  {m:?}",
                 h.t_us
@@ -458,17 +504,45 @@ mod tests {
 
     fn line(e: &Estimate, opt: u32, imu: u32, n: u32) -> String {
         let mut s = format!("E {}", e.t_us);
-        for v in e
-            .position_m
-            .iter()
-            .chain(&e.velocity_body_m_s)
-            .chain(&e.q_wxyz)
-            .chain(&e.position_cov_m2)
-            .chain([&e.yaw_var_rad2])
-        {
-            s += &format!(" {:08x}", v.to_bits());
+        for w in estimate_words(e) {
+            s += &format!(" {w:08x}");
         }
         s + &format!(" {:08x} {opt} {imu} {n}\n", e.health.0)
+    }
+
+    /// Every float gets a value of its own, so a field printed in another's place or not at all
+    /// fails the round trip.
+    fn distinct_estimate() -> Estimate {
+        let w: [u32; ESTIMATE_WORDS] =
+            core::array::from_fn(|k| (0.5f32 + k as f32 * 0.125).to_bits());
+        estimate_from_words(30_000, &w, Health(0x10001))
+    }
+
+    #[test]
+    fn every_field_survives_the_harness_line() {
+        let e = distinct_estimate();
+        let text = format!("CAL 200001 5001 1\n{}END 1 1234\n", line(&e, 1001, 303, 3));
+        let run = parse_output(&text).unwrap();
+        assert_eq!(run.steps[0].estimate, e);
+        assert_eq!(estimate_words(&run.steps[0].estimate), estimate_words(&e));
+    }
+
+    #[test]
+    fn a_flipped_bit_in_any_field_is_found() {
+        let e = distinct_estimate();
+        for k in 0..ESTIMATE_WORDS {
+            let mut w = estimate_words(&e);
+            w[k] ^= 1;
+            let m = estimate_from_words(e.t_us, &w, e.health);
+            assert!(compare(&[e], &[m]).is_some(), "word {k}");
+        }
+        let mut m = e;
+        m.health = Health(e.health.0 ^ 4);
+        assert!(compare(&[e], &[m]).is_some(), "health");
+        m = e;
+        m.t_us += 1;
+        assert!(compare(&[e], &[m]).is_some(), "time");
+        assert_eq!(compare(&[e], &[e]), None);
     }
 
     #[test]

@@ -1,8 +1,13 @@
-//! Consistent Overhead Byte Stuffing (Cheshire & Baker, 1999), without the trailing delimiter.
+//! Consistent Overhead Byte Stuffing (Cheshire & Baker, 1999), without the trailing delimiter:
+//! the `cobs` crate's encoder and decoders, with the errors this protocol reports.
 //!
 //! The encoded form of `n` bytes holds no zero byte and is at most [`max_encoded_len`]`(n)` bytes.
+//! The crate's decoders take the first zero byte for the end of the frame; a frame that holds a
+//! zero is rejected here first, by its offset, so that it counts as bad COBS and not as a bad
+//! CRC of its first part.
 
-/// Upper bound on the COBS encoding of `n` bytes: one code byte per started block of 254.
+/// Upper bound on the COBS encoding of `n` bytes: one code byte per started block of 254, and
+/// one for an empty input (the protocol's frame sizes are derived from it, `size.rs`).
 pub const fn max_encoded_len(n: usize) -> usize {
     n + n / 254 + 1
 }
@@ -17,8 +22,8 @@ pub enum CobsError {
     },
     /// A code byte points past the end of the input.
     Truncated {
-        /// Offset of the code byte.
-        offset: usize,
+        /// Bytes decoded before it.
+        decoded: usize,
     },
     /// The decoded data does not fit in the output buffer.
     OutputFull,
@@ -30,64 +35,45 @@ pub fn encode(src: &[u8], dst: &mut [u8]) -> Option<usize> {
     if dst.len() < max_encoded_len(src.len()) {
         return None;
     }
-    let mut code_at = 0usize;
-    let mut out = 1usize;
-    let mut code = 1u8;
-    for &b in src {
-        if b == 0 {
-            dst[code_at] = code;
-            code_at = out;
-            out += 1;
-            code = 1;
-        } else {
-            dst[out] = b;
-            out += 1;
-            code += 1;
-            if code == 0xFF {
-                dst[code_at] = code;
-                code_at = out;
-                out += 1;
-                code = 1;
-            }
-        }
-    }
-    dst[code_at] = code;
-    Some(out)
+    cobs::try_encode(src, dst).ok()
 }
 
 /// Decodes `src` (without its delimiter) into `dst`, returning the decoded length.
 pub fn decode(src: &[u8], dst: &mut [u8]) -> Result<usize, CobsError> {
-    let mut i = 0usize;
-    let mut out = 0usize;
-    while i < src.len() {
-        let code = src[i];
-        if code == 0 {
-            return Err(CobsError::ZeroByte { offset: i });
-        }
-        let run = usize::from(code) - 1;
-        let start = i + 1;
-        let end = start + run;
-        let Some(block) = src.get(start..end) else {
-            return Err(CobsError::Truncated { offset: i });
-        };
-        if let Some(z) = block.iter().position(|&b| b == 0) {
-            return Err(CobsError::ZeroByte { offset: start + z });
-        }
-        let Some(slot) = dst.get_mut(out..out + run) else {
-            return Err(CobsError::OutputFull);
-        };
-        slot.copy_from_slice(block);
-        out += run;
-        i = end;
-        if code != 0xFF && i < src.len() {
-            let Some(z) = dst.get_mut(out) else {
-                return Err(CobsError::OutputFull);
-            };
-            *z = 0;
-            out += 1;
-        }
+    check_no_zero(src)?;
+    if src.is_empty() {
+        return Ok(0);
     }
-    Ok(out)
+    cobs::decode(src, dst).map_err(error)
+}
+
+/// Decodes `buf` (without its delimiter) in place, returning the decoded length: the decoded
+/// bytes are left at its start (the output never overtakes the input).
+pub fn decode_in_place(buf: &mut [u8]) -> Result<usize, CobsError> {
+    check_no_zero(buf)?;
+    if buf.is_empty() {
+        return Ok(0);
+    }
+    cobs::decode_in_place(buf).map_err(error)
+}
+
+fn check_no_zero(src: &[u8]) -> Result<(), CobsError> {
+    match src.iter().position(|&b| b == 0) {
+        Some(offset) => Err(CobsError::ZeroByte { offset }),
+        None => Ok(()),
+    }
+}
+
+/// The crate's error for input without zero bytes: an empty input is decoded before, so a
+/// malformed frame is a code byte pointing past the end.
+fn error(e: cobs::DecodeError) -> CobsError {
+    match e {
+        cobs::DecodeError::TargetBufTooSmall => CobsError::OutputFull,
+        cobs::DecodeError::InvalidFrame { decoded_bytes } => CobsError::Truncated {
+            decoded: decoded_bytes,
+        },
+        cobs::DecodeError::EmptyFrame => CobsError::Truncated { decoded: 0 },
+    }
 }
 
 #[cfg(test)]
@@ -102,12 +88,15 @@ mod tests {
         let mut dec = [0u8; 1200];
         let m = decode(&enc[..n], &mut dec).unwrap();
         assert_eq!(&dec[..m], data);
+        let mut in_place = enc;
+        let m = decode_in_place(&mut in_place[..n]).unwrap();
+        assert_eq!(&in_place[..m], data);
     }
 
     #[test]
     fn known_vectors() {
         // Vectors from the COBS paper / Wikipedia's table.
-        let mut enc = [0u8; 16];
+        let mut enc = [0u8; 300];
         let n = encode(&[0x00], &mut enc).unwrap();
         assert_eq!(&enc[..n], &[0x01, 0x01]);
         let n = encode(&[0x00, 0x00], &mut enc).unwrap();
@@ -116,6 +105,11 @@ mod tests {
         assert_eq!(&enc[..n], &[0x03, 0x11, 0x22, 0x02, 0x33]);
         let n = encode(&[0x11, 0x00, 0x00, 0x00], &mut enc).unwrap();
         assert_eq!(&enc[..n], &[0x02, 0x11, 0x01, 0x01, 0x01]);
+        // 01 … FE (254 bytes): one full block, no code byte after it.
+        let run: std::vec::Vec<u8> = (1..=254).collect();
+        let n = encode(&run, &mut enc).unwrap();
+        assert_eq!(n, 255);
+        assert_eq!((enc[0], &enc[1..n]), (0xFF, &run[..]));
     }
 
     #[test]
@@ -129,19 +123,46 @@ mod tests {
     }
 
     #[test]
+    fn a_full_block_with_a_closing_code_byte_decodes_alike() {
+        // Encoders differ on whether a final full block is followed by an empty block (0x01):
+        // both forms decode to the same bytes.
+        let run: std::vec::Vec<u8> = (1..=254).collect();
+        let mut enc = std::vec![0xFF];
+        enc.extend_from_slice(&run);
+        enc.push(0x01);
+        let mut dec = [0u8; 300];
+        let m = decode(&enc, &mut dec).unwrap();
+        assert_eq!(&dec[..m], &run[..]);
+    }
+
+    #[test]
     fn rejects_bad_input() {
         let mut dec = [0u8; 8];
-        assert_eq!(
+        assert!(matches!(
             decode(&[0x05, 1, 2], &mut dec),
-            Err(CobsError::Truncated { offset: 0 })
-        );
+            Err(CobsError::Truncated { .. })
+        ));
         assert_eq!(
             decode(&[0x03, 1, 0], &mut dec),
             Err(CobsError::ZeroByte { offset: 2 })
         );
         assert_eq!(
+            decode(&[0x02, 1, 0, 0x02, 5], &mut dec),
+            Err(CobsError::ZeroByte { offset: 2 })
+        );
+        assert_eq!(
             decode(&[0x0A, 1, 2, 3, 4, 5, 6, 7, 8, 9], &mut dec),
             Err(CobsError::OutputFull)
+        );
+        let mut buf = [0x05, 1, 2];
+        assert!(matches!(
+            decode_in_place(&mut buf),
+            Err(CobsError::Truncated { .. })
+        ));
+        let mut buf = [0x02, 1, 0, 0x01];
+        assert_eq!(
+            decode_in_place(&mut buf),
+            Err(CobsError::ZeroByte { offset: 2 })
         );
     }
 }

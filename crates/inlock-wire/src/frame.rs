@@ -176,10 +176,10 @@ impl fmt::Display for DecodeError {
             DecodeError::Cobs(CobsError::ZeroByte { offset }) => {
                 write!(f, "invalid COBS: zero byte at offset {offset}")
             }
-            DecodeError::Cobs(CobsError::Truncated { offset }) => {
+            DecodeError::Cobs(CobsError::Truncated { decoded }) => {
                 write!(
                     f,
-                    "invalid COBS: code byte at offset {offset} points past the end"
+                    "invalid COBS: a code byte points past the end ({decoded} bytes decoded before it)"
                 )
             }
             DecodeError::Cobs(CobsError::OutputFull) => f.write_str("invalid COBS: too long"),
@@ -278,38 +278,8 @@ pub fn decode_in_place<M: WireMessage>(raw: &mut [u8]) -> Result<Frame<M>, Decod
             max: M::MAX_FRAME_LEN,
         });
     }
-    let n = cobs_decode_in_place(&mut raw[..len]).map_err(DecodeError::Cobs)?;
+    let n = cobs::decode_in_place(&mut raw[..len]).map_err(DecodeError::Cobs)?;
     verify_and_parse(&raw[..n])
-}
-
-/// COBS decoding in place: the output never overtakes the input.
-fn cobs_decode_in_place(buf: &mut [u8]) -> Result<usize, CobsError> {
-    let mut i = 0usize;
-    let mut out = 0usize;
-    let len = buf.len();
-    while i < len {
-        let code = buf[i];
-        if code == 0 {
-            return Err(CobsError::ZeroByte { offset: i });
-        }
-        let run = usize::from(code) - 1;
-        let start = i + 1;
-        let end = start + run;
-        if end > len {
-            return Err(CobsError::Truncated { offset: i });
-        }
-        if let Some(z) = buf[start..end].iter().position(|&b| b == 0) {
-            return Err(CobsError::ZeroByte { offset: start + z });
-        }
-        buf.copy_within(start..end, out);
-        out += run;
-        i = end;
-        if code != 0xFF && i < len {
-            buf[out] = 0;
-            out += 1;
-        }
-    }
-    Ok(out)
 }
 
 fn verify_and_parse<M: WireMessage>(decoded: &[u8]) -> Result<Frame<M>, DecodeError> {

@@ -5,6 +5,7 @@
 #![no_std]
 #![no_main]
 
+mod estimate_words;
 mod harness;
 mod line;
 mod semihosting;

@@ -12,6 +12,7 @@
 //! Ticks are SysTick counts on the processor clock (src/systick.rs). The CAL line measures a
 //! loop of known length so the host checks the instructions per tick.
 
+use crate::estimate_words::estimate_words;
 use crate::line::Line;
 use crate::semihosting;
 use crate::systick::{self, elapsed, now};
@@ -35,9 +36,6 @@ const OUTPUT: &core::ffi::CStr = c"mcu-bench-output.txt";
 const MAGIC: &[u8; 8] = b"ILBENCH1";
 /// Instructions in the calibration loop: 2 per iteration (`subs`, `bne`) + 1 (`mov`).
 const LOOP_ITERATIONS: u32 = 100_000;
-/// The floats of an estimate: position 3, velocity 2, quaternion 4, position covariance 9, heading
-/// variance 1, heading-position covariances 2, tilt variance 1.
-const ESTIMATE_WORDS: usize = 22;
 /// Stack paint pattern for the peak-stack measurement.
 const PAINT: u32 = 0xA5A5_5A5A;
 
@@ -142,49 +140,6 @@ fn stack_peak(bottom: usize, painted_top: usize) -> usize {
     }
     let top = 0x2000_0000usize + 64 * 1024;
     top - p
-}
-
-/// Every float of an estimate, as printed on its `E` line. The destructuring names every field,
-/// so a field added to `Estimate` does not build until it is printed (and compared on the host,
-/// `tools/inlock-mcu-bench`, in the same order).
-fn estimate_words(e: &Estimate) -> [u32; ESTIMATE_WORDS] {
-    let Estimate {
-        t_us: _,
-        position_m,
-        velocity_body_m_s,
-        q_wxyz,
-        position_cov_m2,
-        yaw_var_rad2,
-        yaw_xy_cov_m_rad,
-        tilt_var_rad2,
-        health: _,
-    } = e;
-    let (p, v, q, c) = (position_m, velocity_body_m_s, q_wxyz, position_cov_m2);
-    [
-        p[0],
-        p[1],
-        p[2],
-        v[0],
-        v[1],
-        q[0],
-        q[1],
-        q[2],
-        q[3],
-        c[0],
-        c[1],
-        c[2],
-        c[3],
-        c[4],
-        c[5],
-        c[6],
-        c[7],
-        c[8],
-        *yaw_var_rad2,
-        yaw_xy_cov_m_rad[0],
-        yaw_xy_cov_m_rad[1],
-        *tilt_var_rad2,
-    ]
-    .map(f32::to_bits)
 }
 
 fn write_estimate(out: u32, e: &Estimate, opt_ticks: u32, imu_ticks: u32, n_imu: u32) {

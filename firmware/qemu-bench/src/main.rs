@@ -6,6 +6,7 @@
 #![no_std]
 #![no_main]
 
+mod estimate_words;
 mod harness;
 mod line;
 mod semihosting;

@@ -16,6 +16,7 @@
 //! A device restart (device time going backwards) or a gap of device time longer than
 //! [`MAX_STEP_S`] starts the fit afresh.
 
+use std::cell::{Cell, RefCell};
 use std::collections::VecDeque;
 
 /// Frames the fit uses (at 100 Hz IMU plus 30 Hz optics: a few seconds).
@@ -40,12 +41,19 @@ pub struct ClockModel {
     /// `(device s, host s)` relative to `origin`, in arrival order.
     points: VecDeque<(f64, f64)>,
     /// The window sorted by device time, then its lower hull (kept to reuse their storage).
-    sorted: Vec<(f64, f64)>,
-    hull: Vec<(f64, f64)>,
+    scratch: RefCell<Scratch>,
     /// The first sample of the current fit: device µs, host ns.
     origin: Option<(u64, u64)>,
-    fit: Option<Fit>,
+    /// The fit of the current window, made when first asked for: frames arrive several times
+    /// as often as stamps are needed, and a fit costs a sort and a pass over the window.
+    fit: Cell<Option<Fit>>,
     resets: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    sorted: Vec<(f64, f64)>,
+    hull: Vec<(f64, f64)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,7 +83,6 @@ impl ClockModel {
             if jump {
                 self.points.clear();
                 self.origin = None;
-                self.fit = None;
                 self.resets += 1;
             }
         }
@@ -86,10 +93,23 @@ impl ClockModel {
         if self.points.len() > WINDOW {
             self.points.pop_front();
         }
-        self.fit = Some(self.refit());
+        self.fit.set(None);
     }
 
-    fn refit(&mut self) -> Fit {
+    /// The fit of the current window; `None` before the first frame.
+    fn fit(&self) -> Option<Fit> {
+        if self.points.is_empty() {
+            return None;
+        }
+        if let Some(f) = self.fit.get() {
+            return Some(f);
+        }
+        let f = self.refit();
+        self.fit.set(Some(f));
+        Some(f)
+    }
+
+    fn refit(&self) -> Fit {
         let n = self.points.len() as f64;
         let mean_d = self.points.iter().map(|p| p.0).sum::<f64>() / n;
         let span =
@@ -122,31 +142,31 @@ impl ClockModel {
     }
 
     /// Slope of the window's lower convex hull at device time `d` (inside the window).
-    fn envelope_slope_at(&mut self, d: f64) -> f64 {
+    fn envelope_slope_at(&self, d: f64) -> f64 {
+        let mut scratch = self.scratch.borrow_mut();
+        let Scratch { sorted, hull } = &mut *scratch;
         // Nearly sorted already (only message kinds interleave), so the sort is about linear.
-        self.sorted.clear();
-        self.sorted.extend(self.points.iter().copied());
-        self.sorted
-            .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        sorted.clear();
+        sorted.extend(self.points.iter().copied());
+        sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
         // Andrew's monotone chain, lower half: drop a vertex that is not below the segment
         // joining its neighbours.
-        self.hull.clear();
-        for &p in &self.sorted {
-            while let [.., o, a] = self.hull[..] {
+        hull.clear();
+        for &p in sorted.iter() {
+            while let [.., o, a] = hull[..] {
                 let cross = (a.0 - o.0) * (p.1 - o.1) - (a.1 - o.1) * (p.0 - o.0);
                 if cross > 0.0 {
                     break;
                 }
-                self.hull.pop();
+                hull.pop();
             }
             // Of frames with the same device time only the fastest is on the envelope.
-            if self.hull.last().is_some_and(|l| l.0 == p.0) {
+            if hull.last().is_some_and(|l| l.0 == p.0) {
                 continue;
             }
-            self.hull.push(p);
+            hull.push(p);
         }
-        self.hull
-            .windows(2)
+        hull.windows(2)
             .find(|e| e[1].0 >= d)
             .map_or(1.0, |e| (e[1].1 - e[0].1) / (e[1].0 - e[0].0))
     }
@@ -155,7 +175,7 @@ impl ClockModel {
     /// frame.
     pub fn to_host_ns(&self, device_us: u64) -> Option<u64> {
         let (d0, h0) = self.origin?;
-        let f = self.fit?;
+        let f = self.fit()?;
         let d = since(device_us, d0) * 1e-6;
         let h_ns = ((f.intercept + f.slope * d) * 1e9).round() as i64;
         Some(h0.saturating_add_signed(h_ns))
@@ -164,12 +184,12 @@ impl ClockModel {
     /// The device clock's rate error against the host's, ppm (positive: the host clock runs
     /// faster, i.e. device seconds are longer).
     pub fn drift_ppm(&self) -> Option<f64> {
-        self.fit.map(|f| (f.slope - 1.0) * 1e6)
+        self.fit().map(|f| (f.slope - 1.0) * 1e6)
     }
 
     /// RMS of the arrival latency above its minimum over the window, s.
     pub fn jitter_s(&self) -> Option<f64> {
-        self.fit.map(|f| f.jitter_s)
+        self.fit().map(|f| f.jitter_s)
     }
 
     /// Frames in the window.

@@ -6,8 +6,11 @@
 #![no_std]
 #![no_main]
 
+mod estimate_words;
 mod harness;
+mod line;
 mod semihosting;
+mod systick;
 
 // Linked for its interrupt vector table only (see Cargo.toml).
 use mk20d7_pac as _;

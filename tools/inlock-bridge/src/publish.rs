@@ -24,22 +24,6 @@ const FLUSH_EVERY_NS: u64 = 200_000_000;
 /// that a bridge running for weeks does not grow without bound.
 const LATENCIES_KEPT: usize = 1 << 17;
 
-/// Health bits with their names, for diagnostics.
-const FLAGS: [(Health, &str); 12] = [
-    (Health::INITIALISED, "initialised"),
-    (Health::COASTING, "coasting"),
-    (Health::REJECT_NON_FINITE, "non-finite"),
-    (Health::REJECT_NON_POSITIVE, "occluded"),
-    (Health::REJECT_SATURATED, "saturated"),
-    (Health::REJECT_GATE, "gated"),
-    (Health::REJECT_DEGENERATE, "degenerate"),
-    (Health::TIME_BACKWARDS, "time backwards"),
-    (Health::TIME_GAP, "time gap"),
-    (Health::IMU_REJECTED, "IMU rejected"),
-    (Health::NO_IMU, "no IMU"),
-    (Health::DEVICE_OVERRUN, "device overrun"),
-];
-
 /// The outputs and what they report.
 pub struct Publisher {
     frames: FrameConfig,
@@ -228,7 +212,7 @@ impl Publisher {
 
     fn diagnostics(&self, rate_hz: f64) -> Vec<DiagnosticStatus> {
         let h = Health(self.last_health);
-        let flags: Vec<&str> = FLAGS
+        let flags: Vec<&str> = inlock_host::health::NAMES
             .iter()
             .filter(|(f, _)| h.contains(*f))
             .map(|(_, n)| *n)

@@ -292,19 +292,12 @@ pub fn ambient_noise_v(sc: &Scenario) -> [f64; MAX_LEDS] {
     let (Some(a), Some(fe)) = (&sc.ambient, &sc.receiver.front_end) else {
         return out;
     };
-    let carriers: Vec<f64> = Optics::new(sc)
-        .leds
-        .iter()
-        .map(|l| l.frequency_hz)
-        .collect();
+    let carriers: Vec<f64> = sc.beacon.leds.iter().map(|l| l.frequency_hz).collect();
     // The tones' phases are not used here: any generator will do.
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
     let ambient = crate::optics::ambient::Ambient::new(a, fe, &carriers, &mut rng);
     for (o, tones) in out.iter_mut().zip(&ambient.tones) {
-        let tone_power: f64 = tones
-            .iter()
-            .map(|t| 0.5 * (t.amplitude_v * t.window_gain).powi(2))
-            .sum();
+        let tone_power: f64 = tones.iter().map(|t| 0.5 * t.read_v().powi(2)).sum();
         *o = (ambient.shot_noise_v * ambient.shot_noise_v + tone_power).sqrt();
     }
     out
@@ -1005,5 +998,44 @@ mod tests {
         let at = censored_information(0.0);
         let expected = 0.5 + 1.0 / std::f64::consts::PI;
         assert!((at - expected).abs() < 1e-12, "{at} vs {expected}");
+    }
+
+    #[test]
+    fn bound_ambient_noise_is_the_shot_noise_plus_the_tones_read_power() {
+        let load = |set: &[&str]| {
+            let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+            Scenario::load(
+                &crate::compare::workspace_path("data/scenarios/realistic.toml"),
+                &set,
+            )
+            .expect("realistic scenario")
+        };
+        // No ambient table (eq. 1 world): nothing.
+        assert_eq!(model().ambient_noise_v, [0.0; MAX_LEDS]);
+        // Shot noise alone, then with the tones: the tones add their mean read power.
+        let quiet = load(&["ambient.interference_depth=[0.0]", "ambient.mains_depth=0"]);
+        let shot = ambient_noise_v(&quiet);
+        let sc = load(&[]);
+        let full = ambient_noise_v(&sc);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(7);
+        let carriers: Vec<f64> = sc.beacon.leds.iter().map(|l| l.frequency_hz).collect();
+        let a = crate::optics::ambient::Ambient::new(
+            sc.ambient.as_ref().expect("ambient"),
+            sc.receiver.front_end.as_ref().expect("front end"),
+            &carriers,
+            &mut rng,
+        );
+        for (i, tones) in a.tones.iter().enumerate() {
+            assert!((shot[i] - a.shot_noise_v).abs() <= 1e-15, "{shot:?}");
+            let power: f64 = tones.iter().map(|t| 0.5 * t.read_v().powi(2)).sum();
+            let want = (a.shot_noise_v.powi(2) + power).sqrt();
+            assert!(
+                (full[i] - want).abs() <= 1e-12 * want,
+                "LED {i}: {} vs {want}",
+                full[i]
+            );
+        }
+        // LED1's mains beat (4.9 kHz) keeps 0.12 of itself through the window: it shows.
+        assert!(full[0] > 1.01 * shot[0], "{full:?} vs {shot:?}");
     }
 }

@@ -43,6 +43,13 @@ pub struct Tone {
     pub phase_rad: [f64; 3],
 }
 
+impl Tone {
+    /// Its amplitude in the receiver's window-averaged reading, V (signed).
+    pub fn read_v(&self) -> f64 {
+        self.amplitude_v * self.window_gain
+    }
+}
+
 /// The ambient light's effect on every channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ambient {
@@ -152,9 +159,8 @@ impl Ambient {
         if let Some(tones) = self.tones.get(led) {
             for t in tones {
                 let psi = std::f64::consts::TAU * t.beat_hz * t_s + t.phase_rad[pd];
-                let a = t.amplitude_v * t.window_gain;
-                re += a * psi.cos();
-                im += a * psi.sin();
+                re += t.read_v() * psi.cos();
+                im += t.read_v() * psi.sin();
             }
         }
         if self.shot_noise_v > 0.0 {

@@ -20,7 +20,7 @@ use inlock_core::full::fit::{
     CarriedOffsets, FitOptions as ModelFitOptions, ModelSample, fit_model,
 };
 use inlock_core::full::{FullConfig, ModelCalibration, ModelParams};
-use inlock_core::{Estimate, Estimator, Health, Input, MAX_LEDS};
+use inlock_core::{Estimate, Estimator, Health, MAX_LEDS};
 use rayon::prelude::*;
 
 use crate::calibrate::{FitOptions as PaperFitOptions, fit_paper};
@@ -339,9 +339,23 @@ pub fn calibrate_both(cal_sc: &Scenario, seed: u64) -> Result<Calibration> {
     Ok(cal)
 }
 
-fn run_mode(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Result<Vec<Estimate>> {
+/// Runs one mode over a run's device events as the firmware does: every optical frame with its
+/// own slot end times (`Estimator::push_optical_stamped`), so that a locked receiver's frames,
+/// whose LED times move with the beacon's phase, are taken at their own times.
+pub fn run_mode(cfg: &Config, cal: &Calibration, out: &SimOutput) -> Result<Vec<Estimate>> {
     let mut est = Estimator::try_new(cfg, cal).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(inputs.iter().filter_map(|i| est.push(i)).collect())
+    Ok(out
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Imu(s) => {
+                est.push_imu(s);
+                None
+            }
+            Event::Optical(f, ends) => Some(est.push_optical_stamped(f, *ends)),
+            Event::Reference(_) => None,
+        })
+        .collect())
 }
 
 /// One evaluation run's scores: paper mode, full mode, the posterior bound's variance sums.
@@ -355,14 +369,13 @@ pub fn evaluate_both(
     cal: &Calibration,
 ) -> Result<RunScores> {
     let out = simulate(sc, seed);
-    let inputs = out.inputs();
     let mut paper_cfg = config_for(sc, base);
     paper_cfg.mode = Mode::Paper;
     let mut full_cfg = paper_cfg.clone();
     full_cfg.mode = Mode::Full;
     full_cfg.full = full_config_for(sc, &out, &base.full);
-    let p = run_mode(&paper_cfg, cal, &inputs)?;
-    let f = run_mode(&full_cfg, cal, &inputs)?;
+    let p = run_mode(&paper_cfg, cal, &out)?;
+    let f = run_mode(&full_cfg, cal, &out)?;
     let bound = crate::bound::of_run(sc, &out, &full_cfg.full)?.sums(WARMUP_S);
     Ok((score(&p, &out.truth), score(&f, &out.truth), bound))
 }
@@ -712,80 +725,48 @@ pub fn workspace_path(rel: &str) -> PathBuf {
 }
 
 #[cfg(test)]
-mod diag {
-    use super::*;
-
-    /// Diagnostic (run by hand): mean and std of full-mode errors per axis on one run.
-    #[test]
-    #[ignore = "diagnostic; prints, asserts nothing"]
-    fn full_mode_error_breakdown() {
-        let sets: Vec<String> = std::env::var("DIAG_SET")
-            .unwrap_or_default()
-            .split_whitespace()
-            .map(String::from)
-            .collect();
-        let mut o = sets.clone();
-        o.push("receiver.height_m=2.0".into());
-        // DIAG_WORLD=realistic: the realistic world and its calibration run.
-        let world = std::env::var("DIAG_WORLD").unwrap_or_default();
-        let (eval_file, cal_file) = if world.is_empty() {
-            ("default.toml".to_string(), "calibration.toml".to_string())
-        } else {
-            (format!("{world}.toml"), format!("{world}-calibration.toml"))
-        };
-        let cal_sc = Scenario::load(&workspace_path(&format!("data/scenarios/{cal_file}")), &o)
-            .expect("cal scenario");
-        let cal = calibrate_both(&cal_sc, 11).expect("cal");
-        println!("model: {:#?}", cal.model);
-        if let Some(v) = cal.model.and_then(|m| m.verdict) {
-            println!("verdict: {v}");
-        }
-        let sc = Scenario::load(&workspace_path(&format!("data/scenarios/{eval_file}")), &o)
-            .expect("scenario");
-        let out = simulate(&sc, 12);
-        let mut cfg = config_for(&sc, &Config::paper_default());
-        cfg.mode = Mode::Full;
-        cfg.full = full_config_for(&sc, &out, &cfg.full);
-        println!("full cfg: {:?}", cfg.full);
-        let mut est = Estimator::try_new(&cfg, &cal).expect("est");
-        let mut e = Vec::new();
-        for i in out.inputs() {
-            if let Some(x) = est.push(&i) {
-                e.push(x);
-            }
-        }
-        let mut sums = [[0.0f64; 2]; 4];
-        let mut n = 0.0;
-        for x in e.iter().skip(100) {
-            let Some(t) = interpolate(&out.truth, x.t_us, 50_000) else {
-                continue;
-            };
-            let d = [
-                f64::from(x.position_m[0]) - t.position_m[0],
-                f64::from(x.position_m[1]) - t.position_m[1],
-                f64::from(x.position_m[2]) - t.position_m[2],
-                wrap(crate::math::yaw(x.q_wxyz.map(f64::from)) - t.yaw_rad()),
-            ];
-            for k in 0..4 {
-                sums[k][0] += d[k];
-                sums[k][1] += d[k] * d[k];
-            }
-            n += 1.0;
-        }
-        for (k, name) in ["x", "y", "z", "yaw"].iter().enumerate() {
-            let m = sums[k][0] / n;
-            println!(
-                "{name}: mean {m:.4} std {:.4}",
-                (sums[k][1] / n - m * m).max(0.0).sqrt()
-            );
-        }
-        println!("truth z0 {:.4}", out.truth[0].position_m[2]);
-    }
-}
-
-#[cfg(test)]
 mod tests {
     use super::*;
+
+    /// On the slot-level twin every frame's slot ends sit at the same times relative to its
+    /// stamp, so running full mode on each frame's own LED times (`run_mode`) gives exactly the
+    /// estimates of the fixed offsets taken from the first frame; on the locked sample-level
+    /// twin, whose frames follow the beacon's phase, the two differ.
+    #[test]
+    fn each_frames_own_led_times_match_fixed_offsets_only_when_they_are_fixed() {
+        let run = |sample_level: &str| {
+            let o = vec![
+                "duration_s=8".to_string(),
+                format!("receiver.sample_level={sample_level}"),
+                "beacon.slot_phase_s=0.0071".to_string(),
+            ];
+            let sc = Scenario::load(&workspace_path("data/scenarios/default.toml"), &o)
+                .expect("scenario");
+            let cal_sc = Scenario::load(&workspace_path("data/scenarios/calibration.toml"), &[])
+                .expect("calibration scenario");
+            let cal = calibrate_both(&cal_sc, 3).expect("calibration");
+            let out = simulate(&sc, 4);
+            let mut cfg = config_for(&sc, &Config::paper_default());
+            cfg.mode = Mode::Full;
+            cfg.full = full_config_for(&sc, &out, &cfg.full);
+            let stamped = run_mode(&cfg, &cal, &out).expect("stamped");
+            let mut est = Estimator::try_new(&cfg, &cal).expect("estimator");
+            let fixed: Vec<Estimate> = out.inputs().iter().filter_map(|i| est.push(i)).collect();
+            assert_eq!(stamped.len(), fixed.len());
+            assert!(stamped.len() > 100, "{} frames", stamped.len());
+            stamped.iter().zip(&fixed).filter(|(a, b)| a != b).count()
+        };
+        assert_eq!(
+            run("off"),
+            0,
+            "slot-level twin: stamped and fixed LED times differ"
+        );
+        let moved = run("locked");
+        assert!(
+            moved > 0,
+            "locked twin: every estimate the same with fixed LED times"
+        );
+    }
 
     /// A reduced `inlock-sim compare`: the 2 m, 0.2 m/s cell with and without 10 % occlusion,
     /// two seeds. The full sweep (README table) meets every goal in every cell with

@@ -155,7 +155,7 @@ const _: () = assert!(RUN.validate().is_ok());
 mod tests {
     use super::*;
     use crate::app::SAMPLE_RATE_HZ;
-    use crate::pins::ANALOG_CHANNELS;
+    use crate::pins::{ANALOG_CHANNELS, THREE_LED_CHANNELS};
 
     /// The set-up before ADHSC and the long sample time: 18 MHz, ADHSC = 0, short sample.
     const FORMER: AdcTiming = AdcTiming {
@@ -203,26 +203,32 @@ mod tests {
     }
 
     #[test]
-    fn six_channels_at_4_khz_fit_the_sample_period() {
-        // The PIT0 interrupt converts the six channels back to back once per sample period;
-        // the rest of the period is the main loop's (and the interrupt's own overhead, which
-        // `cargo xtask mcu-bench` does not include: this is the ADC's share only).
+    fn six_and_nine_channels_at_4_khz_fit_the_sample_period() {
+        // The PIT0 interrupt converts the channels back to back once per sample period: six for
+        // the two-LED board, nine for the three-LED beacon's (`pins::ANALOG_THREE_LEDS`). The
+        // rest of the period is the main loop's (and the interrupt's own work, which
+        // `cargo xtask mcu-bench --lock` measures: this is the ADC's share only).
         let period_ns = 1_000_000_000 / SAMPLE_RATE_HZ;
-        let busy_ns = ANALOG_CHANNELS as u32 * RUN.conversion_ns();
-        let margin = period_ns - busy_ns;
-        println!(
-            "ADC: {} ns per conversion, {} ch x {} Hz: {} ns of every {} ns period ({:.1} %), \
-             margin {} ns",
-            RUN.conversion_ns(),
-            ANALOG_CHANNELS,
-            SAMPLE_RATE_HZ,
-            busy_ns,
-            period_ns,
-            100.0 * busy_ns as f64 / period_ns as f64,
-            margin
-        );
-        // Fits with the main loop keeping at least 80 % of the CPU between ticks (the
-        // interrupt busy-waits on COCO for the whole conversion time).
-        assert!(busy_ns * 5 <= period_ns, "{busy_ns} ns of {period_ns} ns");
+        for channels in [ANALOG_CHANNELS, THREE_LED_CHANNELS] {
+            let busy_ns = channels as u32 * RUN.conversion_ns();
+            let margin = period_ns - busy_ns;
+            println!(
+                "ADC: {} ns per conversion, {} ch x {} Hz: {} ns of every {} ns period \
+                 ({:.1} %), margin {} ns",
+                RUN.conversion_ns(),
+                channels,
+                SAMPLE_RATE_HZ,
+                busy_ns,
+                period_ns,
+                100.0 * busy_ns as f64 / period_ns as f64,
+                margin
+            );
+            // Fits with the main loop keeping at least 80 % of the CPU between ticks (the
+            // interrupt busy-waits on COCO for the whole conversion time).
+            assert!(
+                busy_ns * 5 <= period_ns,
+                "{channels} ch: {busy_ns} ns of {period_ns} ns"
+            );
+        }
     }
 }

@@ -7,12 +7,16 @@
 //! - The main loop ([`App::poll`]) runs the lock's frame-end step ([`Board::lock_step`]); while
 //!   the lock holds, optical frames are the settled means ([`LockedAssembler`], one per beacon
 //!   frame, each LED stamped with its window's middle, the dark levels kept for the status
-//!   frame); otherwise it assembles the free-running slots (every 30 ms with two LEDs),
+//!   frame); otherwise it assembles the free-running slots (one frame per beacon frame: 45 ms
+//!   with two LEDs, 60 ms with three),
 //!   reads the IMU every [`IMU_PERIOD_US`], steps the estimator on both, and streams
 //!   Hello / Imu / Optical / Estimate / Status / Log frames. Nothing waits: a missing IMU or a
 //!   failing bus only sets health flags and counters.
 //! - The loop measures itself: the worst and mean estimator step and the overruns go out in each
 //!   status frame ([`STATUS_PERIOD_US`]).
+//! - The channels are those of one pin table, fixed when the image is built: the six of
+//!   `pins::ANALOG` ([`App::new`]) or, for the three-LED beacon, the nine of
+//!   `pins::ANALOG_THREE_LEDS` ([`App::with_pins`]).
 
 use crate::envelope::{AssembledFrame, FrameAssembler, SlotEnvelope, SlotResult};
 use crate::health::DeviceHealth;
@@ -20,11 +24,11 @@ use crate::hw::{Board, ByteSink, Filter, ImuError};
 use crate::link::{CommandReader, Link};
 use crate::lock_sampler::{self, LockStatus};
 use crate::locked_frames::LockedAssembler;
-use crate::pins::{ANALOG, ANALOG_CHANNELS};
+use crate::pins::{ANALOG, ANALOG_CHANNELS, AnalogPin};
 use crate::slot_lock::{LockLoop, LockState, SETTLE_US, TAIL_US};
 use crate::time::{Periodic, StepStats};
 use core::fmt::Write;
-use inlock_core::{Health, MAX_LEDS};
+use inlock_core::{Health, MAX_LEDS, PD_COUNT};
 use inlock_wire::{
     DeviceMsg, EstimateMsg, Hello, HostMsg, Imu, LOCK_LOCKED, LOCK_SEARCHING, LOCK_TRACKING,
     LOG_TEXT_MAX, Log, LogLevel, Optical, PROTOCOL_VERSION, Status, set_config_rejected,
@@ -61,14 +65,20 @@ const SETTLED_HALF_US: u32 = (SLOT_US as u32 - SETTLE_US - TAIL_US) / 2;
 /// Samples per slot at [`SAMPLE_RATE_HZ`].
 pub const SAMPLES_PER_SLOT: u32 = (SLOT_US * SAMPLE_RATE_HZ as u64 / 1_000_000) as u32;
 
-/// The interrupt side: counts samples into slots.
-#[derive(Debug, Clone, Default)]
-pub struct SlotSampler {
-    env: SlotEnvelope,
+/// The interrupt side: counts samples of `N` channels into slots.
+#[derive(Debug, Clone)]
+pub struct SlotSampler<const N: usize = ANALOG_CHANNELS> {
+    env: SlotEnvelope<N>,
     n: u32,
 }
 
-impl SlotSampler {
+impl<const N: usize> Default for SlotSampler<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> SlotSampler<N> {
     /// An empty sampler.
     pub const fn new() -> Self {
         SlotSampler {
@@ -77,8 +87,8 @@ impl SlotSampler {
         }
     }
 
-    /// One sample of the six channels taken at `now_us`; returns the slot it completes.
-    pub fn on_sample(&mut self, raw: [u16; ANALOG_CHANNELS], now_us: u64) -> Option<SlotResult> {
+    /// One sample of the channels taken at `now_us`; returns the slot it completes.
+    pub fn on_sample(&mut self, raw: [u16; N], now_us: u64) -> Option<SlotResult<N>> {
         self.env.push(raw);
         self.n += 1;
         if self.n >= SAMPLES_PER_SLOT {
@@ -90,16 +100,16 @@ impl SlotSampler {
     }
 }
 
-/// The main-loop state.
+/// The main-loop state, for the `N` channels of a pin table.
 #[derive(Debug)]
-pub struct App<F, S> {
+pub struct App<F, S, const N: usize = ANALOG_CHANNELS> {
     filter: F,
     link: Link<S>,
     rx: CommandReader,
-    assembler: FrameAssembler,
+    assembler: FrameAssembler<N>,
     lock_ctl: LockLoop,
     lock: LockStatus,
-    locked_assembler: LockedAssembler,
+    locked_assembler: LockedAssembler<N>,
     health: DeviceHealth,
     imu_period: Periodic,
     status_period: Periodic,
@@ -115,27 +125,44 @@ pub struct App<F, S> {
 }
 
 impl<F: Filter, S: ByteSink> App<F, S> {
-    /// Starts the application at `now_us`: sends Hello and a start-up log line. Streaming is on
-    /// from the start (a plain serial reader sees data); `Stop` / `Start` switch it.
+    /// Starts the application of the two-LED board's six channels (`pins::ANALOG`) for the
+    /// beacon of `led_count` LEDs; see [`App::with_pins`].
     pub fn new(filter: F, sink: S, now_us: u64, config_hash: u32, led_count: u8) -> Self {
+        App::with_pins(filter, sink, now_us, config_hash, led_count, &ANALOG)
+    }
+}
+
+impl<F: Filter, S: ByteSink, const N: usize> App<F, S, N> {
+    /// Starts the application at `now_us` for the beacon of `led_count` LEDs, sampling the
+    /// channels `pins` (the board's raw samples in that order; its frames carry the LEDs the
+    /// pins demodulate): sends Hello and a start-up log line. Streaming is on from the start (a
+    /// plain serial reader sees data); `Stop` / `Start` switch it.
+    pub fn with_pins(
+        filter: F,
+        sink: S,
+        now_us: u64,
+        config_hash: u32,
+        led_count: u8,
+        pins: &'static [AnalogPin; N],
+    ) -> Self {
+        let seq = lock_sampler::sequence(led_count);
+        let assembler = FrameAssembler::with_pins(seq, pins);
+        let led_count = assembler.leds();
         let mut app = App {
             filter,
             link: Link::new(sink),
             rx: CommandReader::new(),
-            assembler: FrameAssembler::new(led_count),
-            lock_ctl: LockLoop::new(
-                lock_sampler::sequence(led_count),
-                lock_sampler::MIN_CONTRAST_V,
-            ),
+            assembler,
+            lock_ctl: LockLoop::new(seq, lock_sampler::MIN_CONTRAST_V),
             lock: LockStatus::default(),
-            locked_assembler: LockedAssembler::new(lock_sampler::sequence(led_count)),
+            locked_assembler: LockedAssembler::with_pins(seq, pins),
             health: DeviceHealth::new(),
             imu_period: Periodic::new(now_us, IMU_PERIOD_US),
             status_period: Periodic::new(now_us, STATUS_PERIOD_US),
             steps: StepStats::default(),
             streaming: true,
             config_hash,
-            led_count: led_count.clamp(1, 2),
+            led_count,
             slots_dropped_seen: 0,
             imu_overruns_seen: 0,
             imu_was_missing: false,
@@ -253,7 +280,7 @@ impl<F: Filter, S: ByteSink> App<F, S> {
     /// One main-loop iteration: slots → frames → estimator, IMU when due, status when due.
     /// Not inlined, so that its temporaries are not in the caller's frame during start-up.
     #[inline(never)]
-    pub fn poll(&mut self, board: &mut impl Board) {
+    pub fn poll(&mut self, board: &mut impl Board<N>) {
         board.feed_watchdog();
         let now = board.now_us();
 
@@ -383,7 +410,12 @@ impl<F: Filter, S: ByteSink> App<F, S> {
     /// One optical frame through the estimator (the frame's last slot closed at `closed_us`);
     /// true if the step took longer than a slot in a build with long steps (the caller then
     /// leaves the rest of the queue for the next poll).
-    fn optical_step(&mut self, board: &mut impl Board, f: &AssembledFrame, closed_us: u64) -> bool {
+    fn optical_step(
+        &mut self,
+        board: &mut impl Board<N>,
+        f: &AssembledFrame,
+        closed_us: u64,
+    ) -> bool {
         self.health.optical_frame(f.saturated);
         if self.streaming {
             self.link.send(DeviceMsg::Optical(Optical::from_frame(
@@ -421,19 +453,20 @@ impl<F: Filter, S: ByteSink> App<F, S> {
         self.lock
     }
 
-    /// Each channel's dark level from the locked frames, V, in `pins::ANALOG` order.
-    pub fn dark_v(&self) -> Option<[f32; ANALOG_CHANNELS]> {
+    /// Each channel's dark level from the locked frames, V, in the pin table's order.
+    pub fn dark_v(&self) -> Option<[f32; N]> {
         self.locked_assembler.dark_v()
     }
 
     fn send_status(&mut self, now_us: u64) {
         let steps = self.steps.take();
         let health: Health = self.health.report();
-        // The dark levels in `Optical`'s amplitude order (photodiode-major, three LEDs).
+        // The dark levels in `Optical`'s amplitude order (photodiode-major, three LEDs): all
+        // nine with the three-LED pins, the six of the two-LED board otherwise (LED3's zero).
         let dark = self.locked_assembler.dark_v();
-        let mut dark_v = [0.0f32; 9];
+        let mut dark_v = [0.0f32; PD_COUNT * MAX_LEDS];
         if let Some(d) = dark {
-            for (pin, v) in ANALOG.iter().zip(d) {
+            for (pin, v) in self.locked_assembler.pins().iter().zip(d) {
                 dark_v[pin.pd * MAX_LEDS + pin.led] = v;
             }
         }
@@ -465,8 +498,8 @@ impl<F: Filter, S: ByteSink> App<F, S> {
 
 /// Runs one estimator step, records its duration (µs, saturated to `u32`) in `steps`, and returns
 /// its result with the times it started and ended.
-fn timed<R>(
-    board: &mut impl Board,
+fn timed<R, const N: usize>(
+    board: &mut impl Board<N>,
     steps: &mut StepStats,
     step: impl FnOnce() -> R,
 ) -> (R, u64, u64) {

@@ -20,12 +20,13 @@ pub enum ImuError {
     Reset,
 }
 
-/// The board as the application sees it.
-pub trait Board {
+/// The board as the application sees it, sampling the `N` channels of a pin table
+/// (`pins::ANALOG` by default, `pins::ANALOG_THREE_LEDS` for the three-LED beacon).
+pub trait Board<const N: usize = ANALOG_CHANNELS> {
     /// Microseconds since start, monotonic.
     fn now_us(&mut self) -> u64;
     /// A finished LED slot from the ADC sampler, oldest first.
-    fn take_slot(&mut self) -> Option<SlotResult>;
+    fn take_slot(&mut self) -> Option<SlotResult<N>>;
     /// Reads one accelerometer + gyroscope sample, stamped `t_us`.
     fn read_imu(&mut self, t_us: u64) -> Result<ImuSample, ImuError>;
     /// Slots the sampler had to drop because the application did not take them in time.
@@ -33,7 +34,7 @@ pub trait Board {
         0
     }
     /// A slot whose settled window ended (the slot lock's sampler), oldest first.
-    fn take_settled(&mut self) -> Option<SettledSlot<ANALOG_CHANNELS>> {
+    fn take_settled(&mut self) -> Option<SettledSlot<N>> {
         None
     }
     /// Runs the slot lock's frame-end step on a frame the sampler handed over, if one waits,

@@ -64,7 +64,8 @@ mod main_loop {
                 imu_bus_error: true,
             }
         }
-        /// Advances time by `us`, sampling at 4 kHz with LED `t/15ms % 2` lit at 1 V.
+        /// Advances time by `us`, sampling at 4 kHz in front of the two-LED beacon (its LED
+        /// lit at ≈ 1 V, see `drive_sampler`).
         fn advance(&mut self, us: u64) {
             // ≈ 1.0, 1.08, 1.16 V on photodiodes 0, 1, 2 while their LED is lit.
             let on = core::array::from_fn(|ch| 1241 + 100 * crate::pins::ANALOG[ch].pd as u16);
@@ -123,13 +124,15 @@ mod main_loop {
             })
         ));
         assert!(matches!(msgs[1], DeviceMsg::Log(_)));
-        // 1 s: 100 IMU periods, 1000/30 = 33 full optical frames, one status.
+        // 1 s: 100 IMU periods, 1000/45 = 22 full optical frames (one per beacon frame: LED1,
+        // LED2, dark), one status.
         assert_eq!(count(|m| matches!(m, DeviceMsg::Imu(_))), 100);
-        assert_eq!(count(|m| matches!(m, DeviceMsg::Optical(_))), 33);
-        assert_eq!(count(|m| matches!(m, DeviceMsg::Estimate(_))), 33);
+        assert_eq!(count(|m| matches!(m, DeviceMsg::Optical(_))), 22);
+        assert_eq!(count(|m| matches!(m, DeviceMsg::Estimate(_))), 22);
         assert_eq!(count(|m| matches!(m, DeviceMsg::Status(_))), 1);
         assert_eq!(app.filter.imu, 100);
-        // Each frame: LED1 from the first slot, LED2 from the second, per photodiode.
+        // Each frame: LED1 from the first slot, LED2 from the second, per photodiode (the dark
+        // slot lowers neither).
         let f = app.filter.optical[5];
         for pd in 0..3 {
             let want = (1241.0 + 100.0 * pd as f32) * 3.3 / 4095.0;
@@ -140,7 +143,7 @@ mod main_loop {
                 );
             }
         }
-        assert_eq!(f.t_us % 30_000, 0);
+        assert_eq!(f.t_us % 45_000, 0);
         let DeviceMsg::Status(s) = msgs
             .iter()
             .find(|m| matches!(m, DeviceMsg::Status(_)))
@@ -159,7 +162,7 @@ mod main_loop {
         let mut app = App::new(CountingFilter::default(), Sink::default(), 0, 0, 2);
         run(&mut app, &mut board, 1_000);
         assert_eq!(app.filter.imu, 0);
-        assert_eq!(app.filter.optical.len(), 33, "optics go on without the IMU");
+        assert_eq!(app.filter.optical.len(), 22, "optics go on without the IMU");
         assert_eq!(app.health().i2c_errors, 100);
         let msgs = decode_all(&app.link().sink_mut().0);
         let est = msgs
@@ -251,8 +254,8 @@ mod main_loop {
         )));
         assert_eq!(
             app.filter.optical.len(),
-            10,
-            "the estimator keeps running while stopped"
+            6,
+            "the estimator keeps running while stopped (300 ms of 45 ms frames)"
         );
         send(&mut app, HostMsg::Start);
         run(&mut app, &mut board, 100);
@@ -522,7 +525,8 @@ mod long_steps {
             rt.taken + rt.dropped + rt.slots.len() as u32,
             "slots lost without a count"
         );
-        assert!(rt.taken / 2 >= steps && rt.taken / 2 <= steps + 1);
+        // Three slots per frame (LED1, LED2, dark).
+        assert!(rt.taken / 3 >= steps && rt.taken / 3 <= steps + 1);
     }
 
     #[test]
@@ -533,12 +537,12 @@ mod long_steps {
         );
         let rt = rt.borrow();
         // The twelve slots that arrived during the 179 ms step waited in the 16-deep queue: none
-        // was dropped, and every frame was estimated, in order, 30 ms apart.
+        // was dropped, and every frame was estimated, in order, 45 ms apart.
         assert_eq!(rt.dropped, 0);
         let t = &app.filter.times;
-        assert_eq!(t.len(), 100, "3 s of 30 ms frames");
+        assert_eq!(t.len(), 66, "3 s of 45 ms frames");
         assert!(
-            t.windows(2).all(|w| w[1] - w[0] == 2 * SLOT_US),
+            t.windows(2).all(|w| w[1] - w[0] == 3 * SLOT_US),
             "a frame is missing or out of order: {t:?}"
         );
         let st = statuses(&mut app);
@@ -866,7 +870,11 @@ mod set_config {
                 DeviceMsg::Imu(s) => {
                     reference.push_imu(&s.into());
                 }
-                DeviceMsg::Optical(o) => expected = Some(reference.push_optical(&o.into())),
+                // With each LED's slot end as streamed: the device's call, and what the host's
+                // replay makes of the stream.
+                DeviceMsg::Optical(o) => {
+                    expected = Some(reference.push_optical_stamped(&o.into(), o.slot_end_us))
+                }
                 DeviceMsg::Estimate(e) => {
                     let want = expected
                         .take()
@@ -894,10 +902,11 @@ mod set_config {
                 _ => {}
             }
         }
-        assert_eq!(compared, 100, "3 s of 30 ms frames");
+        assert_eq!(compared, 66, "3 s of 45 ms frames");
         // Full mode found the receiver (multi-start on the first frames) and tracks it: within
         // 1 cm of the truth (noise-free model amplitudes, only quantised to 12 bits: 2 mm seen).
-        assert!(initialised >= 95, "{initialised} of {compared} initialised");
+        // At most five frames before the multi-start acquisition accepts (as at 30 ms frames).
+        assert!(initialised >= 61, "{initialised} of {compared} initialised");
         let p = last.unwrap().position_m;
         assert!(
             (p[0] - x).abs() < 0.01 && (p[1] - y).abs() < 0.01,

@@ -7,7 +7,7 @@ use super::*;
 use crate::beacon::SlotSequence;
 use crate::handoff::{Handoff, Receiver, Sender};
 use crate::lock_sampler::{LockSampler, run_lock_step, take_correction};
-use crate::pins::ANALOG;
+use crate::pins::{ANALOG, ANALOG_THREE_LEDS, AnalogPin};
 use crate::settled::SettledSlot;
 use crate::slot_lock::{Correction, LockFrame};
 use crate::test_noise::Noise;
@@ -18,31 +18,46 @@ use std::collections::VecDeque;
 const NOISE_V: f64 = 0.003;
 /// Each channel's level while its LED is off, V (the demodulator's offset).
 const DARK_V: f64 = 0.02;
-/// Envelope time constants per LED, µs (5 and 17 kHz band-pass envelopes with the low-pass's
-/// delay; docs/hardware/receiver.md).
-const TAU_US: [f64; 2] = [850.0, 400.0];
+/// Envelope time constants per LED, µs (5, 17 and 11 kHz band-pass envelopes with the
+/// low-pass's delay; docs/hardware/receiver.md).
+const TAU_US: [f64; 3] = [850.0, 400.0, 500.0];
 
-/// The two-LED beacon with its dark slot, seen through the envelope detectors.
-struct Beacon {
+/// The beacon with its dark slot, seen through the envelope detectors of the `N` channels of
+/// a pin table.
+struct Beacon<const N: usize = 6> {
     seq: SlotSequence,
+    pins: &'static [AnalogPin; N],
     /// Beacon time at receiver time 0, µs.
     phase_us: f64,
     clock_error: f64,
-    /// Steady level per channel, V, in `ANALOG` order.
-    on_v: [f64; 6],
-    env: [f64; 6],
+    /// Steady level per channel, V, in the pins' order.
+    on_v: [f64; N],
+    env: [f64; N],
     noise: Noise,
     present: bool,
 }
 
 impl Beacon {
+    /// The two-LED beacon on the six channels of `ANALOG`.
     fn new(phase_us: f64, clock_error: f64) -> Beacon {
+        Beacon::with_pins(2, &ANALOG, phase_us, clock_error)
+    }
+}
+
+impl<const N: usize> Beacon<N> {
+    fn with_pins(
+        leds: u8,
+        pins: &'static [AnalogPin; N],
+        phase_us: f64,
+        clock_error: f64,
+    ) -> Beacon<N> {
         Beacon {
-            seq: crate::lock_sampler::sequence(2),
+            seq: crate::lock_sampler::sequence(leds),
+            pins,
             phase_us,
             clock_error,
             on_v: core::array::from_fn(|ch| 0.6 + 0.25 * ch as f64),
-            env: [DARK_V; 6],
+            env: [DARK_V; N],
             noise: Noise(0x2545_F491_4F6C_DD1D),
             present: true,
         }
@@ -54,7 +69,7 @@ impl Beacon {
 
     /// The raw counts of the sample taken at receiver time `t_us` (the previous one at
     /// `t_us − 250`): exact first-order responses with the LED switching inside the interval.
-    fn sample(&mut self, t_us: u64) -> [u16; 6] {
+    fn sample(&mut self, t_us: u64) -> [u16; N] {
         let slot_us = f64::from(crate::beacon::SLOT_US);
         let t1 = self.beacon_us(t_us as f64);
         let t0 = self.beacon_us(t_us as f64 - 250.0);
@@ -64,8 +79,8 @@ impl Beacon {
         } else {
             [(t0, t1 - t0), (t1, 0.0)]
         };
-        let mut raw = [0u16; 6];
-        for (ch, pin) in ANALOG.iter().enumerate() {
+        let mut raw = [0u16; N];
+        for (ch, pin) in self.pins.iter().enumerate() {
             for (start, len) in pieces {
                 let slot = ((start + 1e-9) / slot_us)
                     .floor()
@@ -108,13 +123,13 @@ impl Filter for Frames {
 
 /// The board: `advance` plays the sample interrupt (free slots, the lock's fold, frames handed
 /// out, corrections taken), `poll` the main loop (through `Board`).
-struct BeaconBoard {
+struct BeaconBoard<const N: usize = 6> {
     t_us: u64,
-    beacon: Beacon,
-    free: SlotSampler,
-    lock: LockSampler,
-    slots: VecDeque<SlotResult>,
-    settled: VecDeque<SettledSlot<6>>,
+    beacon: Beacon<N>,
+    free: SlotSampler<N>,
+    lock: LockSampler<N>,
+    slots: VecDeque<SlotResult<N>>,
+    settled: VecDeque<SettledSlot<N>>,
     frames_tx: Sender<LockFrame>,
     frames_rx: Receiver<LockFrame>,
     corr_tx: Sender<Correction>,
@@ -124,19 +139,20 @@ struct BeaconBoard {
     frames_skipped: u32,
 }
 
-impl BeaconBoard {
-    fn new(beacon: Beacon) -> BeaconBoard {
+impl<const N: usize> BeaconBoard<N> {
+    fn new(beacon: Beacon<N>) -> BeaconBoard<N> {
         let frames: &'static Handoff<LockFrame> =
             Box::leak(Box::new(Handoff::new(LockFrame::new())));
         let corr: &'static Handoff<Correction> =
             Box::leak(Box::new(Handoff::new(Correction::None)));
         let (frames_tx, frames_rx) = frames.split().unwrap();
         let (corr_tx, corr_rx) = corr.split().unwrap();
+        let lock = LockSampler::with_pins(beacon.seq.leds() as u8, beacon.pins);
         BeaconBoard {
             t_us: 0,
             beacon,
             free: SlotSampler::new(),
-            lock: LockSampler::new(2),
+            lock,
             slots: VecDeque::new(),
             settled: VecDeque::new(),
             frames_tx,
@@ -165,14 +181,14 @@ impl BeaconBoard {
     }
 }
 
-impl Board for BeaconBoard {
+impl<const N: usize> Board<N> for BeaconBoard<N> {
     fn now_us(&mut self) -> u64 {
         self.t_us
     }
-    fn take_slot(&mut self) -> Option<SlotResult> {
+    fn take_slot(&mut self) -> Option<SlotResult<N>> {
         self.slots.pop_front()
     }
-    fn take_settled(&mut self) -> Option<SettledSlot<6>> {
+    fn take_settled(&mut self) -> Option<SettledSlot<N>> {
         self.settled.pop_front()
     }
     fn lock_step(&mut self, ctl: &mut LockLoop) {
@@ -190,9 +206,9 @@ impl Board for BeaconBoard {
 
 /// Runs `ms` of 1 ms polls after `every_ms` of sampling each; returns the time (µs) the
 /// application first reported the lock, if it did.
-fn run(
-    app: &mut App<Frames, Sink>,
-    board: &mut BeaconBoard,
+fn run<const N: usize>(
+    app: &mut App<Frames, Sink, N>,
+    board: &mut BeaconBoard<N>,
     ms: u64,
     every_ms: u64,
 ) -> Option<u64> {
@@ -310,7 +326,7 @@ fn locked_frames_hand_the_estimator_each_leds_measurement_time() {
 fn the_free_running_frames_carry_on_until_locked_and_after_the_beacon_is_lost() {
     let mut board = BeaconBoard::new(Beacon::new(13_000.0, 100e-6));
     let mut app = App::new(Frames::default(), Sink::default(), 0, 1, 2);
-    // Before the lock: free-running frames, 30 ms apart (two 15 ms slots).
+    // Before the lock: free-running frames, 45 ms apart (the beacon frame's three slots).
     run(&mut app, &mut board, 60, 1);
     assert_ne!(app.lock().state, LockState::Locked);
     let early = app.filter.0.len();
@@ -341,8 +357,8 @@ fn the_free_running_frames_carry_on_until_locked_and_after_the_beacon_is_lost() 
     for w in free_after.windows(2) {
         assert_eq!(
             w[1].t_us - w[0].t_us,
-            2 * SLOT_US,
-            "free-running frames are 30 ms apart"
+            3 * SLOT_US,
+            "free-running frames are 45 ms apart, one per beacon frame"
         );
     }
 
@@ -450,7 +466,7 @@ fn the_status_frame_reports_the_lock_and_the_dark_levels() {
 }
 
 /// The status frames queued in the sink (emptied).
-fn statuses(app: &mut App<Frames, Sink>) -> Vec<inlock_wire::Status> {
+fn statuses<const N: usize>(app: &mut App<Frames, Sink, N>) -> Vec<inlock_wire::Status> {
     statuses_in(&std::mem::take(&mut app.link().sink_mut().0))
 }
 
@@ -476,4 +492,92 @@ fn a_main_loop_stalled_for_several_frames_skips_them_and_keeps_the_lock() {
         "the stall skipped frames"
     );
     assert_eq!(app.lock().state, LockState::Locked, "and the lock held");
+}
+
+#[test]
+fn the_three_led_beacon_on_nine_channels_gives_every_led_free_running_and_locked() {
+    let frame_us = 60_000.0;
+    let beacon = Beacon::with_pins(3, &ANALOG_THREE_LEDS, 0.37 * frame_us, 120e-6);
+    let mut board = BeaconBoard::new(beacon);
+    let mut app = App::with_pins(
+        Frames::default(),
+        Sink::default(),
+        0,
+        1,
+        3,
+        &ANALOG_THREE_LEDS,
+    );
+    let hello = super::support::device_msgs(&app.link().sink_mut().0);
+    assert!(
+        matches!(hello[0], DeviceMsg::Hello(Hello { led_count: 3, .. })),
+        "{:?}",
+        hello[0]
+    );
+    // Before the lock: one free-running frame per 60 ms beacon frame, each with all three LEDs
+    // at their level. The largest 2 ms mean reads high by the noise: a few σ of a window's mean
+    // (8 samples) on top of the settling residue and half a count.
+    let at = run(&mut app, &mut board, 2_000, 1).expect("locks");
+    assert!(at <= 1_000_000, "locked after {at} µs");
+    let free: Vec<_> = app.filter.0.iter().filter(|f| f.t_us <= at).collect();
+    assert!(free.len() >= 3, "{} free-running frames", free.len());
+    for f in &free[1..] {
+        assert_eq!(f.led_count, 3);
+        for (ch, pin) in ANALOG_THREE_LEDS.iter().enumerate() {
+            let got = f64::from(f.amplitude_v[pin.pd][pin.led]);
+            let want = board.beacon.on_v[ch];
+            let tol = 0.005 * want + 4.0 * NOISE_V / 8f64.sqrt() + 0.5 * 3.3 / 4095.0;
+            assert!(
+                (got - want).abs() <= tol,
+                "free-running frame at {}: pd {} LED{} reads {got} V, not {want} V",
+                f.t_us,
+                pin.pd,
+                pin.led + 1
+            );
+        }
+    }
+    for w in free.windows(2) {
+        assert_eq!(
+            w[1].t_us - w[0].t_us,
+            4 * SLOT_US,
+            "one frame per beacon frame"
+        );
+    }
+    // Locked: settled means of all nine channels, and the status frame's nine dark levels.
+    run(&mut app, &mut board, 1_500, 1);
+    let steady_n = f64::from((SLOT_US as u32 - SETTLE_US - TAIL_US) / 250);
+    let locked: Vec<_> = app
+        .filter
+        .0
+        .iter()
+        .filter(|f| f.t_us > at + 100_000)
+        .collect();
+    assert!(locked.len() >= 15, "{} locked frames", locked.len());
+    for f in &locked {
+        assert_eq!(f.led_count, 3);
+        for (ch, pin) in ANALOG_THREE_LEDS.iter().enumerate() {
+            let got = f64::from(f.amplitude_v[pin.pd][pin.led]);
+            let want = board.beacon.on_v[ch];
+            let tol = 0.005 * want + 4.0 * NOISE_V / steady_n.sqrt() + 0.5 * 3.3 / 4095.0;
+            assert!(
+                (got - want).abs() <= tol,
+                "locked: ch {ch} {got} V, not {want} V"
+            );
+        }
+    }
+    let s = loop {
+        board.advance(1_000);
+        app.poll(&mut board);
+        if let Some(s) = statuses(&mut app).pop() {
+            break s;
+        }
+    };
+    assert_eq!(s.lock_state, inlock_wire::LOCK_LOCKED);
+    assert!(s.dark_valid);
+    for (i, d) in s.dark_v.iter().enumerate() {
+        // Every channel has a dark level, LED3's included (as the two-LED test: within 2 mV).
+        assert!(
+            (f64::from(*d) - DARK_V).abs() < 0.002,
+            "dark_v[{i}] = {d} V"
+        );
+    }
 }

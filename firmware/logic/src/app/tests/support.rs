@@ -15,9 +15,10 @@ impl ByteSink for Sink {
     }
 }
 
-/// Runs `sampler` for `us` from `*t_us` (advanced) at [`SAMPLE_RATE_HZ`], LED
-/// `(t - 1) / SLOT_US % 2` lit: channel `ch` reads `on[ch]` while its LED is lit and `off`
-/// otherwise. Each slot the sampler closes goes to `slot`.
+/// Runs `sampler` for `us` from `*t_us` (advanced) at [`SAMPLE_RATE_HZ`] in front of the
+/// two-LED beacon synchronised with it (LED1, LED2, dark in 15 ms slots: LED
+/// `(t - 1) / SLOT_US % 3` lit, none in the third slot): channel `ch` reads `on[ch]` while its
+/// LED is lit and `off` otherwise. Each slot the sampler closes goes to `slot`.
 pub(super) fn drive_sampler(
     sampler: &mut SlotSampler,
     t_us: &mut u64,
@@ -29,7 +30,7 @@ pub(super) fn drive_sampler(
     let period = 1_000_000 / u64::from(SAMPLE_RATE_HZ);
     for _ in 0..us / period {
         *t_us += period;
-        let led = ((*t_us - 1) / SLOT_US % 2) as usize;
+        let led = ((*t_us - 1) / SLOT_US % 3) as usize;
         let mut raw = [off; 6];
         for (ch, pin) in crate::pins::ANALOG.iter().enumerate() {
             if pin.led == led {

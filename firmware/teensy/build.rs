@@ -6,6 +6,9 @@
 //!   neither a TOML parser nor the calibration fit takes flash. Override the files with
 //!   `INLOCK_CONFIG` / `INLOCK_CALIBRATION`.
 //!
+//! - selects the analog channels from the configuration's beacon: `cfg(inlock_nine_channels)`
+//!   (the nine of `pins::ANALOG_THREE_LEDS`) for three LEDs, the six of `pins::ANALOG` otherwise.
+//!
 //! Defaults: data/config/paper.toml and data/calibration/paper-sim.toml. With feature `full`:
 //! data/config/paper.toml switched to `mode = "full"` (the default `[full]` table, LED measurement
 //! times from this firmware's slot schedule) and data/calibration/full-sim.toml (paper curves and
@@ -80,6 +83,11 @@ fn main() {
                 led_time_offsets_s()
             );
         }
+    }
+    // The channels the image samples (src/channels.rs): nine when the beacon has three LEDs.
+    println!("cargo::rustc-check-cfg=cfg(inlock_nine_channels)");
+    if cfg.beacon.led_count() >= 3 {
+        println!("cargo::rustc-cfg=inlock_nine_channels");
     }
     postcard_file(&cfg, &out.join("config.postcard"));
     postcard_file(&cal, &out.join("calibration.postcard"));

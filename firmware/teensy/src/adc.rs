@@ -1,9 +1,9 @@
-//! ADC0 reading the six demodulated channels of `inlock_fw_logic::pins::ANALOG`, 12-bit,
-//! single-ended, 0–3.3 V. K20 reference manual, chapter "Analog-to-Digital Converter (ADC)".
+//! ADC0 reading the demodulated channels of [`crate::channels::PINS`] (six, or nine for the
+//! three-LED beacon), 12-bit, single-ended, 0–3.3 V. K20 reference manual, chapter "Analog-to-Digital Converter (ADC)".
 //! Analog pins need no PORT set-up: their pin-mux reset state (MUX = 0) is the analog function.
 
+use crate::channels::{CHANNELS, PINS};
 use inlock_fw_logic::adc_timing::{self, CFG2_MUXSEL_B};
-use inlock_fw_logic::pins::{ANALOG, ANALOG_CHANNELS};
 use mk20d7_pac as pac;
 
 const SCGC6_ADC0: u32 = 1 << 27;
@@ -25,7 +25,7 @@ const CFG1_CAL: u32 = (3 << 5) | (1 << 2) | 1;
 /// `adc_timing::RUN.conversion_ns()`, under 3 µs; a poll is several core cycles at 72 MHz).
 const POLLS: u32 = 2_000;
 
-/// The six-channel front end.
+/// The analog front end's channels.
 #[derive(Debug)]
 pub struct Adc {
     adc: pac::Adc0,
@@ -81,10 +81,11 @@ impl Adc {
         }
     }
 
-    /// Converts the six channels in [`ANALOG`] order, raw counts 0..=4095.
-    pub fn sample(&mut self) -> [u16; ANALOG_CHANNELS] {
-        let mut out = [0u16; ANALOG_CHANNELS];
-        for (slot, pin) in out.iter_mut().zip(ANALOG.iter()) {
+    /// Converts the channels in [`PINS`] order, raw counts 0..=4095 (back to back: nine
+    /// conversions fit the 250 µs sample period with the margin `adc_timing`'s test prints).
+    pub fn sample(&mut self) -> [u16; CHANNELS] {
+        let mut out = [0u16; CHANNELS];
+        for (slot, pin) in out.iter_mut().zip(PINS.iter()) {
             // Writing SC1A starts a conversion of the selected input (AIEN = 0, DIFF = 0).
             self.adc
                 .sc1(0)

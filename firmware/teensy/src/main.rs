@@ -4,7 +4,8 @@
 //! ([`clock`]), watchdog re-armed ([`watchdog`]), interrupt priorities ([`priorities`]), PIT
 //! clock and sample tick ([`pit`]), the link: native USB CDC-ACM (`usb`, the default) or UART0
 //! (`uart`, feature `uart-link`), ADC0 ([`adc`]), I2C0 + BNO055 ([`i2c`], [`imu`]). Then the
-//! application of `inlock_fw_logic::app` runs: the PIT0 interrupt samples the six channels into
+//! application of `inlock_fw_logic::app` runs: the PIT0 interrupt samples the channels
+//! ([`channels`]: six, nine for the three-LED beacon) into
 //! free-running LED slots and folds them into the beacon slot lock (settled slots once locked);
 //! the main loop runs the lock's frame-end step and turns slots and IMU samples into estimates
 //! and wire frames.
@@ -12,6 +13,7 @@
 #![no_main]
 
 mod adc;
+mod channels;
 mod clock;
 mod i2c;
 mod image;
@@ -31,6 +33,7 @@ mod uart;
 mod usb;
 mod watchdog;
 
+use channels::{CHANNELS, PINS};
 use core::cell::{Cell, RefCell};
 use core::sync::atomic::{AtomicU32, Ordering};
 use cortex_m::interrupt::{CriticalSection, Mutex};
@@ -43,7 +46,6 @@ use inlock_fw_logic::heartbeat::LedState;
 use inlock_fw_logic::hw::{Board, CoreFilter, ImuError};
 use inlock_fw_logic::link::fnv1a32;
 use inlock_fw_logic::lock_sampler::{LockSampler, LockStatus, run_lock_step, take_correction};
-use inlock_fw_logic::pins::ANALOG_CHANNELS;
 use inlock_fw_logic::selftest::ChannelStats;
 use inlock_fw_logic::settled::SettledSlot;
 use inlock_fw_logic::slot_lock::{Correction, LockFrame, LockLoop};
@@ -54,8 +56,8 @@ use mk20d7_pac as pac;
 /// The sampler and its ADC, owned by the PIT0 interrupt once started.
 struct Sampling {
     adc: adc::Adc,
-    sampler: SlotSampler,
-    lock: &'static mut LockSampler,
+    sampler: SlotSampler<CHANNELS>,
+    lock: &'static mut LockSampler<CHANNELS>,
     lock_frames: Sender<LockFrame>,
     lock_corrections: Receiver<Correction>,
     samples: u64,
@@ -64,11 +66,11 @@ struct Sampling {
 static SAMPLING: IsrCell<Sampling> = IsrCell::new();
 /// Finished slots waiting for the main loop (`app::SLOT_QUEUE`: two frames' worth in the paper
 /// image, 240 ms in the full image, longer than its acquisition step).
-static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult, SLOT_QUEUE>>> =
+static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult<CHANNELS>, SLOT_QUEUE>>> =
     Mutex::new(RefCell::new(heapless::Deque::new()));
 static SLOTS_DROPPED: AtomicU32 = AtomicU32::new(0);
 /// Slots whose settled window ended (slot lock), waiting for the main loop; same depth.
-static SETTLED: Mutex<RefCell<heapless::Deque<SettledSlot<ANALOG_CHANNELS>, SLOT_QUEUE>>> =
+static SETTLED: Mutex<RefCell<heapless::Deque<SettledSlot<CHANNELS>, SLOT_QUEUE>>> =
     Mutex::new(RefCell::new(heapless::Deque::new()));
 /// Each finished lock frame, from PIT0 to the main loop's frame-end step (lock-free: a few kB
 /// are copied once by PIT0, never inside a critical section).
@@ -110,7 +112,7 @@ extern "C" fn PIT0() {
     // has the highest priority). That is the exclusion a critical section would give.
     let cs = unsafe { CriticalSection::new() };
     if let Some(st) = ADC_STATS.borrow(&cs).borrow_mut().as_mut() {
-        st.push(raw);
+        st.push(channels::two_led_channels(&raw));
     }
     // Time of this sample on the main clock: both count the same bus clock from start.
     let now_us = s.samples * SAMPLE_PERIOD_US;
@@ -186,18 +188,18 @@ impl Teensy {
     }
 }
 
-impl Board for Teensy {
+impl Board<CHANNELS> for Teensy {
     fn now_us(&mut self) -> u64 {
         let t = self.clock.now_us();
         panic::NOW_MS.store((t / 1000) as u32, Ordering::Relaxed);
         t
     }
-    fn take_slot(&mut self) -> Option<SlotResult> {
+    fn take_slot(&mut self) -> Option<SlotResult<CHANNELS>> {
         // A narrow critical section that PIT0's jitter bound counts (`cargo xtask flash` prints
         // the bound and the longest section).
         cortex_m::interrupt::free(|cs| SLOTS.borrow(cs).borrow_mut().pop_front())
     }
-    fn take_settled(&mut self) -> Option<SettledSlot<ANALOG_CHANNELS>> {
+    fn take_settled(&mut self) -> Option<SettledSlot<CHANNELS>> {
         cortex_m::interrupt::free(|cs| SETTLED.borrow(cs).borrow_mut().pop_front())
     }
     fn lock_step(&mut self, ctl: &mut LockLoop) {
@@ -246,7 +248,7 @@ impl Board for Teensy {
 /// data/calibration/paper-sim.toml; with feature `full` paper.toml switched to full mode and
 /// data/calibration/full-sim.toml; checked when the firmware was built; the host can replace
 /// the configuration with SetConfig) and builds the estimator in [`FILTER`]. Returns it with
-/// the beacon's LED count.
+/// the beacon's LED count (as far as the sampled channels demodulate them).
 ///
 /// The estimator goes to a static, not to `main`'s stack: full mode's estimator with its tables
 /// is too large for it. `cortex_m::singleton!` still builds it on the stack and copies it, so
@@ -261,7 +263,7 @@ fn start_estimator() -> (&'static mut CoreFilter, u8) {
     ) else {
         panic!("embedded configuration or calibration does not decode");
     };
-    let led_count = cfg.beacon.led_count().min(2) as u8;
+    let led_count = cfg.beacon.led_count().min(channels::LEDS) as u8;
     let Some(filter) = cortex_m::singleton!(: CoreFilter = CoreFilter::new(&cfg, cal)) else {
         panic!("estimator created twice");
     };
@@ -271,8 +273,10 @@ fn start_estimator() -> (&'static mut CoreFilter, u8) {
 /// The slot lock's sampler in a static (its folded frames take a few kB); not inlined for the
 /// reason given at [`start_estimator`].
 #[inline(never)]
-fn start_lock_sampler(led_count: u8) -> &'static mut LockSampler {
-    let Some(lock) = cortex_m::singleton!(: LockSampler = LockSampler::new(led_count)) else {
+fn start_lock_sampler(led_count: u8) -> &'static mut LockSampler<CHANNELS> {
+    let Some(lock) = cortex_m::singleton!(
+        : LockSampler<CHANNELS> = LockSampler::with_pins(led_count, &PINS)
+    ) else {
         panic!("lock sampler created twice");
     };
     lock
@@ -371,7 +375,14 @@ fn main() -> ! {
 
     let now = board.now_us();
     // The hash of the bytes as embedded (= postcard of `cfg`): no serialiser in flash.
-    let mut app = App::new(filter, link, now, fnv1a32(EMBEDDED_CONFIG), led_count);
+    let mut app = App::with_pins(
+        filter,
+        link,
+        now,
+        fnv1a32(EMBEDDED_CONFIG),
+        led_count,
+        &PINS,
+    );
     app.log(
         now,
         inlock_wire::LogLevel::Info,

@@ -29,14 +29,17 @@ pub struct McuBenchArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Time the receiver's slot lock (firmware/logic) per sample instead of the estimator:
-    /// `firmware/qemu-bench/src/lock.rs`, which synthesises its own envelopes.
+    /// Time the receiver's slot lock (firmware/logic) instead of the estimator: the sample
+    /// interrupt's part per sample (checked against the 4 kHz tick with the ADC's conversions)
+    /// and the main loop's frame-end step apart; `firmware/qemu-bench/src/lock.rs`, which
+    /// synthesises a three-LED beacon's nine channels.
     #[arg(long, conflicts_with_all = ["recording", "synthetic", "calibration", "json"])]
     pub lock: bool,
 }
 
 /// Builds `inlock-qemu-bench-lock` and runs it under QEMU (same machine and `-icount` as the
-/// estimator harness); it prints its one `LOCK ...` line and fails unless the lock held.
+/// estimator harness); it prints its one `LOCK ...` line and fails unless the lock held and the
+/// worst sample interrupt fits the sample tick.
 fn lock_bench() -> Result<()> {
     sh(firmware_cargo()
         .args([

@@ -16,11 +16,13 @@
 //!
 //! ```text
 //! LOCK <state> samples <n> locked_at <sample> isr_mean_insns <a> isr_max_insns <b>
-//!      adc_cycles <c> tick_cycles 18000 isr_margin_cycles <d> isr_fits_to_cpi <e>
-//!      main_steps <k> main_mean_insns <f> main_max_insns <g>
+//!      isr_max_without_export_insns <b'> adc_cycles <c> tick_cycles 18000
+//!      isr_margin_cycles <d> isr_fits_to_cpi <e> main_steps <k> main_mean_insns <f>
+//!      main_max_insns <g>
 //! ```
 //!
-//! `isr_margin_cycles` is `tick_cycles − adc_cycles − isr_max_insns`: the margin if every
+//! `isr_max_without_export_insns` is the worst sample that ends no frame (the fold alone, and a
+//! slot's close). `isr_margin_cycles` is `tick_cycles − adc_cycles − isr_max_insns`: the margin if every
 //! instruction took one cycle; `isr_fits_to_cpi` is the cycles per instruction up to which the
 //! worst interrupt still fits (flash wait states and soft-float calls make the M4 take more
 //! than one cycle for some instructions). Instructions are SysTick ticks × 40 under
@@ -92,7 +94,7 @@ fn main() -> ! {
     let mut env = [0.0f32; 3];
     let mut beacon_pos = 13_700.0 / SAMPLE_US as f32;
     let mut lcg: u32 = 0x1234_5678;
-    let (mut isr_total, mut isr_worst) = (0u64, 0u32);
+    let (mut isr_total, mut isr_worst, mut isr_worst_plain) = (0u64, 0u32, 0u32);
     let (mut main_total, mut main_worst, mut main_steps) = (0u64, 0u32, 0u32);
     let mut locked_at = None;
     for k in 0..SAMPLES {
@@ -134,6 +136,9 @@ fn main() -> ! {
         core::hint::black_box((slot_done, o.settled, status));
         isr_total += u64::from(ticks);
         isr_worst = isr_worst.max(ticks);
+        if !o.frame_due {
+            isr_worst_plain = isr_worst_plain.max(ticks);
+        }
 
         // The main loop, when a frame waits.
         let t0 = systick::now();
@@ -169,10 +174,11 @@ fn main() -> ! {
     let _ = writeln!(
         line,
         "LOCK {name} samples {SAMPLES} locked_at {} isr_mean_insns {} isr_max_insns {isr_max} \
-         adc_cycles {adc_cycles} tick_cycles {TICK_CYCLES} isr_margin_cycles {margin} \
+         isr_max_without_export_insns {} adc_cycles {adc_cycles} tick_cycles {TICK_CYCLES} isr_margin_cycles {margin} \
          isr_fits_to_cpi {}.{:02} main_steps {main_steps} main_mean_insns {} main_max_insns {}",
         locked_at.map_or(-1, |k| k as i64),
         isr_total * u64::from(INSNS_PER_TICK) / u64::from(SAMPLES),
+        isr_worst_plain * INSNS_PER_TICK,
         cpi_x100 / 100,
         cpi_x100 % 100,
         main_total * u64::from(INSNS_PER_TICK) / u64::from(main_steps.max(1)),

@@ -64,8 +64,8 @@ struct Sampling {
 }
 
 static SAMPLING: IsrCell<Sampling> = IsrCell::new();
-/// Finished slots waiting for the main loop (`app::SLOT_QUEUE`: two frames' worth in the paper
-/// image, 240 ms in the full image, longer than its acquisition step).
+/// Finished slots waiting for the main loop (`app::SLOT_QUEUE`: 60 ms in the paper image,
+/// 240 ms in the full image, longer than its acquisition step).
 static SLOTS: Mutex<RefCell<heapless::Deque<SlotResult<CHANNELS>, SLOT_QUEUE>>> =
     Mutex::new(RefCell::new(heapless::Deque::new()));
 static SLOTS_DROPPED: AtomicU32 = AtomicU32::new(0);

@@ -157,6 +157,32 @@ pub fn build_image(mode: FirmwareMode, link: Link) -> Result<PathBuf> {
     Ok(copy)
 }
 
+/// The receiver's configuration for the three-LED beacon (firmware/teensy/three-leds.toml):
+/// its image samples nine channels (firmware/teensy/build.rs).
+pub fn three_leds_config() -> PathBuf {
+    crate::util::root().join("firmware/teensy/three-leds.toml")
+}
+
+/// The twin's calibration for the three-LED beacon.
+pub fn three_leds_calibration() -> PathBuf {
+    crate::util::root().join("data/calibration/three-leds-sim.toml")
+}
+
+/// Builds the paper/USB image for the three-LED beacon (the configuration and calibration
+/// above, through the build script's `INLOCK_CONFIG` / `INLOCK_CALIBRATION`); returns its ELF,
+/// copied to `inlock-firmware-three-leds`.
+pub fn build_three_leds() -> Result<PathBuf> {
+    sh(firmware_cargo()
+        .args(["build", "--release", "-p", "inlock-firmware"])
+        .env("INLOCK_CONFIG", three_leds_config())
+        .env("INLOCK_CALIBRATION", three_leds_calibration()))?;
+    let elf = firmware_elf();
+    let copy = elf.with_file_name("inlock-firmware-three-leds");
+    std::fs::copy(&elf, &copy)
+        .with_context(|| format!("copying {} to {}", elf.display(), copy.display()))?;
+    Ok(copy)
+}
+
 /// The default hex path of `mode` (firmware/target/inlock-firmware[-full].hex).
 pub fn default_hex(mode: FirmwareMode) -> PathBuf {
     firmware_target_dir().join(format!("{}.hex", mode.image_name()))
@@ -400,6 +426,17 @@ pub fn write_checked_hex(path: &Path, mode: FirmwareMode) -> Result<Image> {
 /// USB link, [`crate::usb_image::check`], both before anything is written.
 pub fn write_checked_hex_over(path: &Path, mode: FirmwareMode, link: Link) -> Result<Image> {
     let elf = build_image(mode, link)?;
+    check_built_and_write_hex(&elf, path, mode, link)
+}
+
+/// The checks of [`write_checked_hex_over`] on an image already built at `elf`.
+pub fn check_built_and_write_hex(
+    elf: &Path,
+    path: &Path,
+    mode: FirmwareMode,
+    link: Link,
+) -> Result<Image> {
+    let elf = elf.to_path_buf();
     let bytes = std::fs::read(&elf).with_context(|| format!("reading {}", elf.display()))?;
     let image = Image::from_elf(&bytes).with_context(|| format!("reading {}", elf.display()))?;
     // Both limits are asserted: nothing is written for an image over its limit.
@@ -746,6 +783,15 @@ pub fn test_steps() -> Vec<Step> {
             write_checked_hex_over(&path, FirmwareMode::Paper, Link::Uart)?;
             Ok(())
         }),
+        Step::new(
+            "firmware release build, three-LED beacon (nine channels) + image checks",
+            |_| {
+                let elf = build_three_leds()?;
+                let path = check_dir().join("inlock-firmware-three-leds.hex");
+                check_built_and_write_hex(&elf, &path, FirmwareMode::Paper, Link::Usb)?;
+                Ok(())
+            },
+        ),
         Step::external("teensy_loader_cli reads the hex", |_| {
             loader_reads_checked_hex(FirmwareMode::Paper)
         }),

@@ -1,7 +1,11 @@
-//! The device's optical slot schedule, shared by the firmware (which runs it), its build script
-//! and the host (which configures full mode for it): the LEDs are time-multiplexed, each lit for
-//! one [`SLOT_US`] slot in turn, [`SLOTS_PER_FRAME`] slots making one optical frame stamped at the
-//! end of its last slot.
+//! The optical slot schedule, shared by the firmware, its build script and the host (which
+//! configures full mode for it): the LEDs are time-multiplexed, each lit for one [`SLOT_US`]
+//! slot in turn. The device stamps every LED's slot end in its optical messages
+//! (`slot_end_us`), and full mode takes each LED's time from those
+//! (`inlock_core::Estimator::push_optical_stamped`); the fixed offsets below are the fallback
+//! for frames without slot ends, for the paper's frame of [`SLOTS_PER_FRAME`] slots stamped at
+//! the end of its last (the beacon firmware adds a dark slot, which moves the frame's stamp but
+//! not the stamped slot ends).
 
 /// Length of one LED slot, µs.
 pub const SLOT_US: u64 = 15_000;

@@ -182,6 +182,86 @@ fn enumerates_as_a_teensy_serial_device_like_a_linux_host_sees_it() {
     );
 }
 
+/// A real CDC-ACM device's enumeration by a current Linux host (ehci-pci, full speed), in
+/// usbmon's text: the trace of a 0658:0200 serial device posted to the linux-usb mailing list
+/// ("Re: [REGRESSION] Re: [PATCH 0/3] USB: core: Don't overwrite device descriptor during
+/// reinitialization", 27 March 2024), its control requests to the device in order, with each
+/// completion's status (`0` done, `-32` stalled). Here SET_ADDRESS shows (address 5), and the host
+/// asks three times for the device qualifier, which a full-speed-only device must refuse with a
+/// request error (USB 2.0 9.6.2): that device stalled it, and so must ours, or the host reads
+/// our answer as a high-speed capability. That device had no strings; the host then configures
+/// and sets 9600 8N1 as the cdc-acm driver binds.
+const LINUX_CDC_ACM_ENUMERATION: &[(&str, i32)] = &[
+    ("S Ci:1:000:0 s 80 06 0100 0000 0040 64 <", 0),
+    ("RESET", 0),
+    ("S Co:1:000:0 s 00 05 0005 0000 0000 0", 0),
+    ("S Ci:1:005:0 s 80 06 0100 0000 0012 18 <", 0),
+    ("S Ci:1:005:0 s 80 06 0600 0000 000a 10 <", -32),
+    ("S Ci:1:005:0 s 80 06 0600 0000 000a 10 <", -32),
+    ("S Ci:1:005:0 s 80 06 0600 0000 000a 10 <", -32),
+    ("S Ci:1:005:0 s 80 06 0200 0000 0009 9 <", 0),
+    ("S Ci:1:005:0 s 80 06 0200 0000 TOTAL <", 0),
+    ("S Co:1:005:0 s 00 09 0001 0000 0000 0", 0),
+    ("S Co:1:005:0 s 21 20 0000 0000 0007 7 = 80250000 000008", 0),
+];
+
+#[test]
+fn a_real_cdc_acm_enumeration_replays_with_the_same_outcomes() {
+    let mut rig = Rig::new();
+    rig.bus_reset();
+    let mut total = 0u16;
+    let mut config = None;
+    for &(line, status) in LINUX_CDC_ACM_ENUMERATION {
+        if line == "RESET" {
+            rig.bus_reset();
+            continue;
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let rt = u8::from_str_radix(f[3], 16).unwrap();
+        let req = u8::from_str_radix(f[4], 16).unwrap();
+        let value = u16::from_str_radix(f[5], 16).unwrap();
+        let index = u16::from_str_radix(f[6], 16).unwrap();
+        let length = if f[7] == "TOTAL" {
+            total
+        } else {
+            u16::from_str_radix(f[7], 16).unwrap()
+        };
+        let s = setup(rt, req, value, index, length);
+        let outcome = if rt & 0x80 != 0 {
+            rig.control_in(s).map(|answer| match (value >> 8, length) {
+                (1, _) => {
+                    let d = parse::device(&answer).expect("device descriptor");
+                    assert_eq!(d.max_packet_size0, 64, "{line}");
+                }
+                (2, 9) => total = u16::from_le_bytes([answer[2], answer[3]]),
+                (2, _) => {
+                    assert_eq!(answer.len(), usize::from(total), "{line}");
+                    config = Some(parse::configuration(&answer).expect("configuration"));
+                }
+                _ => {}
+            })
+        } else {
+            let data = f
+                .iter()
+                .position(|w| *w == "=")
+                .map(|p| hex_bytes(&f[p + 1..].join("")));
+            let r = rig.control_out(s, data.as_deref().unwrap_or(&[]));
+            if req == SET_ADDRESS && r.is_ok() {
+                rig.addr = value as u8;
+            }
+            r
+        };
+        match (status, outcome) {
+            (0, Ok(())) | (-32, Err(Handshake::Stall)) => {}
+            (want, got) => panic!("{line}: the real device completed with {want}, ours {got:?}"),
+        }
+    }
+    let config = config.expect("configuration read");
+    parse::cdc_acm(&config).expect("CDC-ACM function");
+    assert_eq!(rig.link.state(), UsbDeviceState::Configured);
+    assert_eq!(rig.model.engine().addr, 5, "the capture's address");
+}
+
 #[test]
 fn line_coding_round_trips_and_134_baud_requests_the_bootloader() {
     let (mut rig, _) = configured_rig();

@@ -132,7 +132,7 @@ fn run_cell(height_m: f64, speed_m_s: f64, seeds: &[u64], duration_s: f64) -> Ce
     cell
 }
 
-/// Full mode's RMSE at most this multiple of the bound (the efficiency goal).
+/// Full mode's RMSE at most this multiple of the bound (its efficiency goal).
 const EFFICIENCY_GOAL: f64 = 1.5;
 
 /// Standard errors of the RMSE allowed below the bound. The RMSE of `N_eff` independent Gaussian

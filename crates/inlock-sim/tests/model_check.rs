@@ -113,7 +113,7 @@ fn noise_free_amplitudes_equal_eq1_at_the_recorded_true_pose() {
                 );
                 let rel = (got - expect).abs() / expect;
                 worst = worst.max(rel);
-                // 1e-4 is the bound; the chain is f32 (model and wire), ~1e-6 expected.
+                // 1e-4 is the goal's bound; the chain is f32 (model and wire), ~1e-6 expected.
                 assert!(
                     rel <= 1e-4,
                     "t {} us PD {j} LED {}: recorded {got} V, eq. 1 {expect} V (rel {rel:e})",

@@ -56,8 +56,9 @@ pub const LONG_STEPS: bool = cfg!(feature = "full");
 
 /// Finished slots the sampler interrupt can queue for the main loop (firmware/teensy main.rs).
 /// Paper image: 4 (60 ms; its steps take under a millisecond, so the main loop takes each slot
-/// long before the next one). Full image: 16 (240 ms), so that one 179 ms acquisition step
-/// loses no slot: the twelve that arrive meanwhile wait and are estimated in order after it.
+/// long before the next one). Full image: 16 (240 ms), so that an acquisition step (its cost in
+/// `cargo xtask mcu-bench --mode full`) loses no slot: those that arrive meanwhile wait and are
+/// estimated in order after it.
 pub const SLOT_QUEUE: usize = if LONG_STEPS { 16 } else { 4 };
 
 /// Half of a slot's settled window, µs: from its middle (a locked frame's LED time) to its end.

@@ -8,12 +8,11 @@ use mk20d7_pac as pac;
 /// explicitly.
 #[cfg(not(feature = "full"))]
 pub const TIMEOUT_MS: u32 = 250;
-/// Full mode (feature `full`): the longest step is the multi-start (re-)acquisition: 12.9 M
-/// instructions (179 ms at 72 MHz) on the demo with the fitted model (`cargo xtask mcu-bench
-/// --mode full`), 17.8 M (247 ms) measured earlier with the nominal model, so 250 ms would reset
-/// the chip. Its iterations are bounded (8 starts x 25 Levenberg-Marquardt iterations). The loop
-/// feeds the watchdog before every optical step (`inlock_fw_logic::app::LONG_STEPS`), so one
-/// step has the whole timeout: 1 s, four times the worst step measured.
+/// Full mode (feature `full`): the longest step is the multi-start (re-)acquisition, its
+/// iterations bounded (8 starts x 25 Levenberg-Marquardt iterations) and its cost printed by
+/// `cargo xtask mcu-bench --mode full`; with a poor model it has come near 250 ms, which would
+/// reset the chip. The loop feeds the watchdog before every optical step
+/// (`inlock_fw_logic::app::LONG_STEPS`), so one step has the whole timeout: 1 s.
 #[cfg(feature = "full")]
 pub const TIMEOUT_MS: u32 = 1_000;
 

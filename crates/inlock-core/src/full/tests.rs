@@ -563,9 +563,9 @@ fn tracks_a_figure_eight_with_height_ramp_and_tilt_without_diverging() {
     // The comparison's divergence criterion is an error above 20 cm for more than 1 s; here no frame
     // after the start-up may exceed 20 cm at all.
     assert!(e.max_pos < 0.20, "max position error {} m", e.max_pos);
-    // The accuracy goals (position 1.5 cm on this twin, heading 0.02 rad, height 2 cm)
-    // are not met in this world (1 % amplitude noise, 10 cm ramp, 30 mrad rocking): measured
-    // 5.7 cm, 0.059 rad, 5.8 cm. They are measured on the digital twin (`inlock-sim compare`).
+    // Full mode's accuracy goals (heading 0.02 rad, height 2 cm) are not for this world (1 %
+    // amplitude noise, 10 cm ramp, 30 mrad rocking): they are measured on the digital twin
+    // (`inlock-sim compare`).
 }
 
 #[test]

@@ -112,12 +112,18 @@ pub fn write_recording(
     let mut next_status = status_period_us;
     let (mut frames_sent, mut saturations, mut health) = (1u32, 0u32, 0u32);
     let full_scale = sc.optics.adc_full_scale_v as f32;
+    // Raw sample blocks (a sample-level run with `receiver.record_samples`), interleaved in time.
+    let mut blocks = out.adc_samples.iter().peekable();
     for ev in &out.events {
         let t_us = match ev {
             Event::Imu(s) => s.t_us,
             Event::Optical(f, _) => f.t_us,
             Event::Reference(r) => r.t_us,
         };
+        while let Some(b) = blocks.next_if(|b| b.t0_us <= t_us) {
+            w.write_adc_samples(b)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
         while t_us >= next_status {
             emit(
                 &mut w,
@@ -175,6 +181,10 @@ pub fn write_recording(
                 .with_context(|| format!("writing {}", path.display()))?;
             }
         }
+    }
+    for b in blocks {
+        w.write_adc_samples(b)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     w.finish()
         .with_context(|| format!("finishing {}", path.display()))?;

@@ -86,6 +86,9 @@ pub struct SimOutput {
     /// Static dwells of the trajectory: intervals with the robot exactly at rest, µs
     /// (`crate::dwell::static_windows` finds them again from the reference alone).
     pub dwells_us: Vec<(u64, u64)>,
+    /// The receiver's raw ADC samples, one block per slot (a sample-level run with
+    /// `receiver.record_samples`; empty otherwise).
+    pub adc_samples: Vec<inlock_host::recording::AdcSamples>,
 }
 
 impl SimOutput {
@@ -199,6 +202,7 @@ pub fn simulate_sample_level(sc: &Scenario, seed: u64) -> SampleLevelRun {
     let (mut base_v, mut ripple) = ([[0.0f64; 3]; PD_COUNT], [[1.0f64; 3]; PD_COUNT]);
     let mut ripple_slot = u64::MAX;
     let (mut locked, mut synchronised, mut free_running) = (Vec::new(), Vec::new(), Vec::new());
+    let mut adc = AdcBlocks::new(sc.receiver.record_samples);
     for k in 0..n {
         if k % AMPLITUDE_EVERY == 0 {
             // The optics at the middle of the next AMPLITUDE_EVERY sample intervals.
@@ -224,14 +228,17 @@ pub fn simulate_sample_level(sc: &Scenario, seed: u64) -> SampleLevelRun {
         }
         let amps = core::array::from_fn(|p| core::array::from_fn(|l| base_v[p][l] * ripple[p][l]));
         let s = twin.next_sample(&amps);
+        adc.push(&s);
         let f = rx.push(&s);
         locked.extend(f.locked);
         synchronised.extend(f.synchronised);
         free_running.extend(f.free_running);
     }
     let full_scale = sc.optics.adc_full_scale_v as f32;
+    let adc_samples = adc.finish();
     let with = |frames: Vec<TimedFrame>| {
         let mut out = base.clone();
+        out.adc_samples = adc_samples.clone();
         out.saturated_amplitudes = frames
             .iter()
             .flat_map(|(f, _)| f.amplitude_v.iter().flatten())
@@ -251,9 +258,55 @@ pub fn simulate_sample_level(sc: &Scenario, seed: u64) -> SampleLevelRun {
         locked: with(locked),
         synchronised: with(synchronised),
         free_running: with(free_running),
-        locked_after_s: rx.locked_after_s,
-        lock_losses: rx.losses,
+        locked_after_s: rx.locked_after_s(),
+        lock_losses: rx.losses(),
         learned_clock_error: rx.device().lock().clock_error(),
+    }
+}
+
+/// The raw samples of a sample-level run as the recording's blocks: one per slot's worth of
+/// samples, each sample's nine channels in photodiode-major order (`pd * 3 + led`).
+struct AdcBlocks {
+    on: bool,
+    blocks: Vec<inlock_host::recording::AdcSamples>,
+}
+
+impl AdcBlocks {
+    fn new(on: bool) -> AdcBlocks {
+        AdcBlocks {
+            on,
+            blocks: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, s: &crate::samples::sample_twin::Sample) {
+        if !self.on {
+            return;
+        }
+        let period = inlock_fw_logic::slot_lock::SAMPLE_US;
+        let per_block = (inlock_fw_logic::beacon::SLOT_US / period) as usize;
+        let t_us = (s.t_s * 1e6).round() as u64;
+        let channels = inlock_host::recording::ADC_MAX_CHANNELS;
+        // A new block per slot's worth of samples, and wherever the samples would not continue
+        // the block's period exactly.
+        if self
+            .blocks
+            .last()
+            .is_none_or(|b| b.counts.len() >= per_block * channels || b.t_us(b.samples()) != t_us)
+        {
+            self.blocks.push(inlock_host::recording::AdcSamples {
+                t0_us: t_us,
+                period_us: period,
+                channels: channels as u8,
+                counts: Vec::with_capacity(per_block * channels),
+            });
+        }
+        let b = self.blocks.last_mut().expect("a block");
+        b.counts.extend(s.raw.iter().flatten());
+    }
+
+    fn finish(self) -> Vec<inlock_host::recording::AdcSamples> {
+        self.blocks
     }
 }
 
@@ -373,6 +426,7 @@ fn simulate_events(sc: &Scenario, seed: u64, sample_level: bool) -> (SimOutput, 
         }
     }
     let out = SimOutput {
+        adc_samples: Vec::new(),
         events,
         truth,
         occlusions: chain.occlusions().to_vec(),

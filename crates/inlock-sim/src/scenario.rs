@@ -238,6 +238,10 @@ pub struct ReceiverCfg {
     /// largest-2-ms-mean envelope, fixed LED times).
     #[serde(default)]
     pub sample_level: crate::samples::SampleLevel,
+    /// Keep the ADC samples of a sample-level run (`inlock-sim run` writes them to the
+    /// recording's `/inlock/adc_samples` channel, so that the lock can be replayed).
+    #[serde(default)]
+    pub record_samples: bool,
 }
 
 /// TurtleBot3 Burger kinematics (differential drive) and its path follower.
@@ -750,6 +754,15 @@ impl Scenario {
                 key: key.to_string(),
                 expected,
             })?;
+        if self.receiver.record_samples
+            && self.receiver.sample_level == crate::samples::SampleLevel::Off
+        {
+            return Err(bad(
+                "receiver.record_samples",
+                "false unless receiver.sample_level is locked, synchronised or free_running (the \
+                 slot-level twin makes no samples)",
+            ));
+        }
         if self.receiver.sample_level != crate::samples::SampleLevel::Off && self.ambient.is_some()
         {
             return Err(bad(

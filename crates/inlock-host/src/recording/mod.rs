@@ -23,6 +23,7 @@
 //! | `/inlock/rejected` | `json` | `jsonschema` | bytes that failed verification, with the cause |
 //! | `/inlock/link` | `json` | `jsonschema` | link events: disconnects, reconnects, the gap |
 //! | `/inlock/replay/estimate`, `/inlock/replay/pose` | as above | | estimates recomputed on the host (`inlock estimate`) |
+//! | `/inlock/adc_samples` (optional, added with its first message) | `inlock-adc-samples` | none | raw ADC counts at the sample rate ([`AdcSamples`]), from the twin at the sample level |
 //!
 //! A `SelftestReport` (the answer to `inlock selftest`) has no typed copy: it is kept on the raw
 //! channel only, so that every recording has the same channel set.
@@ -30,6 +31,7 @@
 //! The raw channel is the source of truth: [`Recording::open`] decodes it and ignores the typed
 //! copies, which are there for Foxglove, `ros2 bag` and Python users.
 
+mod adc_samples;
 mod reader;
 mod schemas;
 mod writer;
@@ -41,9 +43,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::scan;
 
+pub use adc_samples::{AdcSamples, AdcSamplesError, MAX_CHANNELS as ADC_MAX_CHANNELS};
 pub use reader::{ChannelInfo, Recording};
 pub use writer::{RecordingWriter, device_time_us};
 
+/// Topic of the optional raw ADC samples ([`AdcSamples`]).
+pub const TOPIC_ADC_SAMPLES: &str = "/inlock/adc_samples";
+/// Message encoding of [`TOPIC_ADC_SAMPLES`].
+pub const ADC_SAMPLES_ENCODING: &str = "inlock-adc-samples";
 /// Topic of the raw verified frames.
 pub const TOPIC_RAW: &str = "/inlock/raw";
 /// Message encoding of [`TOPIC_RAW`].

@@ -50,6 +50,8 @@ pub struct Recording {
     pub link_events: Vec<LinkEvent>,
     /// Host re-estimates (from `inlock estimate`).
     pub replay_estimates: Vec<EstimateMsg>,
+    /// Raw ADC sample blocks (the optional `/inlock/adc_samples` channel), in file order.
+    pub adc_samples: Vec<super::AdcSamples>,
     /// Channels with their message counts.
     pub channels: Vec<ChannelInfo>,
     /// Counters the recorder wrote at the end (absent in cut files and simulator output).
@@ -87,6 +89,7 @@ impl Recording {
             rejected: Vec::new(),
             link_events: Vec::new(),
             replay_estimates: Vec::new(),
+            adc_samples: Vec::new(),
             channels: Vec::new(),
             link_stats: BTreeMap::new(),
             metadata: BTreeMap::new(),
@@ -220,6 +223,10 @@ impl Recording {
                                 frame,
                             });
                         }
+                        super::TOPIC_ADC_SAMPLES => rec.adc_samples.push(
+                            super::AdcSamples::decode(&data)
+                                .map_err(|e| bad("raw ADC sample block", offset, e.to_string()))?,
+                        ),
                         TOPIC_GROUND_TRUTH => rec.ground_truth.push(
                             serde_json::from_slice(&data)
                                 .map_err(|e| bad("ground-truth message", offset, e.to_string()))?,

@@ -29,6 +29,9 @@ pub struct RecordingWriter {
     clock: ClockModel,
     /// The latest stamp given, ns ([`Self::stamp`]).
     last_stamp_ns: std::cell::Cell<u64>,
+    /// The raw-sample channel, once its first block is written.
+    adc_channel: Option<u16>,
+    adc_seq: u32,
 }
 
 impl std::fmt::Debug for RecordingWriter {
@@ -117,6 +120,8 @@ impl RecordingWriter {
             ros_frames: ros2::FrameConfig::default(),
             clock: ClockModel::new(),
             last_stamp_ns: std::cell::Cell::new(0),
+            adc_channel: None,
+            adc_seq: 0,
         };
         wr.flush()?;
         Ok(wr)
@@ -310,6 +315,32 @@ impl RecordingWriter {
         let (p, q) = ros2::pose::base_pose_in_map(truth.position_m, truth.q_wxyz, &self.ros_frames);
         let cdr = ros2::pose_stamped(self.stamp(truth.t_us), &self.ros_frames.map_frame, p, q);
         self.put(self.ch.ground_truth_pose, s, t, t, &cdr)
+    }
+
+    /// Records a block of raw ADC samples on [`super::TOPIC_ADC_SAMPLES`] (the channel is added
+    /// with the first block, so recordings without samples keep the standard channel set); its
+    /// log time is the first sample's device time.
+    pub fn write_adc_samples(&mut self, block: &super::AdcSamples) -> Result<()> {
+        let ch = match self.adc_channel {
+            Some(c) => c,
+            None => {
+                let c = self
+                    .mcap
+                    .add_channel(
+                        0,
+                        super::TOPIC_ADC_SAMPLES,
+                        super::ADC_SAMPLES_ENCODING,
+                        &BTreeMap::new(),
+                    )
+                    .map_err(self.m())?;
+                self.adc_channel = Some(c);
+                c
+            }
+        };
+        let s = self.adc_seq;
+        self.adc_seq = self.adc_seq.wrapping_add(1);
+        let t = block.t0_us.saturating_mul(1000);
+        self.put(ch, s, t, t, &block.encode())
     }
 
     /// Records an estimate recomputed on the host (JSON and ROS 2 pose).

@@ -9,6 +9,8 @@
 //!   device's code), beside the free-running receiver's largest-2-ms-mean envelope
 //!   (`inlock_fw_logic::envelope`) for comparison.
 //!
+//! - [`device_receiver`]: the device's receiver (lock, settled frames, free-running frames
+//!   before the lock), and its replay from a recording's raw samples.
 //! - [`receivers`]: three receivers on the same samples, each making optical frames: the
 //!   device's (locked), one handed the true beacon phase (synchronised), the old free-running
 //!   one.
@@ -17,6 +19,7 @@
 //! amplitudes at each sample come from the optics at the robot's pose then.
 
 pub mod beacon_clock;
+pub mod device_receiver;
 pub mod front_end;
 pub mod locked_receiver;
 pub mod receivers;

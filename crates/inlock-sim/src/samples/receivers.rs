@@ -2,10 +2,8 @@
 //! the wire carries (`slot_end_us`: each LED's measurement time plus half a slot, the consumers'
 //! convention, see `inlock_fw_logic::locked_frames`):
 //!
-//! - **locked**, the device as `firmware/logic/src/app.rs` runs it: the slot lock
-//!   ([`LockedReceiver`], the firmware's split path) and, once it holds, one frame of settled
-//!   means per beacon frame (`LockedAssembler`); before that (and after a loss) the free-running
-//!   frames of the device's `FrameAssembler`.
+//! - **locked**, the device as `firmware/logic/src/app.rs` runs it ([`DeviceReceiver`]: the
+//!   slot lock, settled frames once it holds, free-running frames before).
 //! - **synchronised**: the same settled means with the true beacon phase handed to the
 //!   receiver (the slot and settled window of every sample from the beacon's clock), the
 //!   reference a perfect lock would reach.
@@ -15,11 +13,12 @@
 //!   synchronised beacon (LED i in slot i of the frame).
 
 use super::beacon_clock::BeaconClock;
+use super::device_receiver::DeviceReceiver;
 use super::locked_receiver::{CHANNELS, LockedReceiver};
 use super::sample_twin::Sample;
 use inlock_core::{MAX_LEDS, OpticalFrame, PD_COUNT};
 use inlock_fw_logic::beacon::{SLOT_US, SlotSequence};
-use inlock_fw_logic::envelope::{FrameAssembler, SlotResult};
+use inlock_fw_logic::envelope::SlotResult;
 use inlock_fw_logic::locked_frames::LockedAssembler;
 use inlock_fw_logic::pins::{ANALOG, ANALOG_THREE_LEDS};
 use inlock_fw_logic::settled::SettledAverage;
@@ -86,10 +85,7 @@ impl FreeFrames {
 pub struct Receivers {
     seq: SlotSequence,
     clock: BeaconClock,
-    rx: LockedReceiver,
-    locked_frames: LockedAssembler<CHANNELS>,
-    fallback: FrameAssembler,
-    was_locked: bool,
+    device: DeviceReceiver,
     oracle: SettledAverage<CHANNELS>,
     oracle_frames: LockedAssembler<CHANNELS>,
     free: FreeFrames,
@@ -97,10 +93,6 @@ pub struct Receivers {
     /// slot gives the synchronised receiver no settled reading), and whether it has ended.
     first_slot: Option<u64>,
     started: bool,
-    /// Receiver time at which the lock was first declared, s.
-    pub locked_after_s: Option<f64>,
-    /// Locked samples after the first lock that found the lock lost.
-    pub losses: u32,
 }
 
 impl Receivers {
@@ -110,10 +102,7 @@ impl Receivers {
         Receivers {
             seq,
             clock,
-            rx: LockedReceiver::new(seq),
-            locked_frames: LockedAssembler::with_pins(seq, &ANALOG_THREE_LEDS),
-            fallback: FrameAssembler::new(seq.leds() as u8),
-            was_locked: false,
+            device: DeviceReceiver::new(seq),
             oracle: SettledAverage::new(),
             oracle_frames: LockedAssembler::with_pins(seq, &ANALOG_THREE_LEDS),
             free: FreeFrames {
@@ -124,14 +113,22 @@ impl Receivers {
             },
             first_slot: None,
             started: false,
-            locked_after_s: None,
-            losses: 0,
         }
     }
 
-    /// The device's receiver (its lock and status).
+    /// The device's slot logic (its lock and status).
     pub fn device(&self) -> &LockedReceiver {
-        &self.rx
+        self.device.slot_logic()
+    }
+
+    /// Receiver time at which the device's lock was first declared, s.
+    pub fn locked_after_s(&self) -> Option<f64> {
+        self.device.locked_after_s
+    }
+
+    /// Times the device's lock was lost after it was first declared.
+    pub fn losses(&self) -> u32 {
+        self.device.losses
     }
 
     /// Feeds one sample to all three.
@@ -142,28 +139,9 @@ impl Receivers {
         let mut out = Frames::default();
 
         // The device.
-        let o = self.rx.push(s);
-        let locked = o.state == Some(LockState::Locked);
-        if locked && self.locked_after_s.is_none() {
-            self.locked_after_s = Some(s.t_s);
-        }
-        if self.was_locked && !locked {
-            self.losses += 1;
-            self.locked_frames.restart();
-        }
-        self.was_locked = locked;
-        let locked_frame = o
-            .settled
-            .and_then(|m| self.locked_frames.push(&m))
-            .map(|f| (f.frame, f.slot_end_us));
-        if locked {
-            out.locked = locked_frame;
-        }
+        let (frame, o) = self.device.push(s);
+        out.locked = frame;
         if let Some(free) = &o.free {
-            let fallback = self.fallback.push(&free.result);
-            if !locked {
-                out.locked = fallback.map(|f| (f.frame, f.slot_end_us));
-            }
             out.free_running = self.free.push(&free.result);
         }
 

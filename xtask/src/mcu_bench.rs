@@ -35,6 +35,11 @@ pub struct McuBenchArgs {
     /// synthesises a three-LED beacon's nine channels.
     #[arg(long, conflicts_with_all = ["recording", "synthetic", "calibration", "json"])]
     pub lock: bool,
+    /// With `--lock`: also replay the lock on this recording's raw samples (`inlock-sim run
+    /// --set receiver.sample_level=locked --set receiver.record_samples=true`) on the Cortex-M4
+    /// and on the host, and require the same settled slots bit for bit.
+    #[arg(long, value_name = "REC.mcap", requires = "lock")]
+    pub samples: Option<PathBuf>,
 }
 
 /// Builds `inlock-qemu-bench-lock` and runs it under QEMU (same machine and `-icount` as the
@@ -52,7 +57,7 @@ fn lock_bench() -> Result<()> {
             "--target-dir",
         ])
         .arg(firmware_target_dir()))?;
-    let elf = firmware_target_dir().join("thumbv7em-none-eabi/release/inlock-qemu-bench-lock");
+    let elf = lock_elf();
     sh(std::process::Command::new("qemu-system-arm")
         .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic"])
         .args(["-monitor", "none", "-serial", "none"])
@@ -70,6 +75,47 @@ pub const FLASH_BUDGET_BYTES: u32 = crate::flash::PAPER_FLASH_LIMIT_BYTES;
 /// asserted by `cargo xtask test` on the demo (the multi-start acquisition frame is reported
 /// apart).
 pub const FULL_INSTRUCTIONS_PER_STEP_GOAL: u32 = 100_000;
+
+fn lock_elf() -> PathBuf {
+    firmware_target_dir().join("thumbv7em-none-eabi/release/inlock-qemu-bench-lock")
+}
+
+/// The lock replayed on `recording`'s raw samples, on QEMU and on the host (after
+/// [`lock_bench`] built the harness).
+fn lock_replay(recording: &std::path::Path) -> Result<()> {
+    let mut cmd = cargo();
+    cmd.args(["run", "--quiet", "-p", "inlock-mcu-bench", "--"]);
+    cmd.arg(recording).arg("--lock-replay");
+    cmd.arg("--harness").arg(lock_elf());
+    sh(&mut cmd)
+}
+
+/// A short sample-level twin run with its raw samples (the beacon off phase and 90 ppm fast),
+/// written to `out`.
+fn record_samples(out: &std::path::Path) -> Result<()> {
+    let mut cmd = cargo();
+    cmd.args([
+        "run",
+        "--quiet",
+        "-p",
+        "inlock-sim",
+        "--",
+        "run",
+        "--scenario",
+    ]);
+    cmd.arg(root().join("data/scenarios/default.toml"));
+    cmd.arg("--out").arg(out);
+    cmd.args(["--duration", "4", "--seed", "5"]);
+    for s in [
+        "receiver.sample_level=locked",
+        "receiver.record_samples=true",
+        "beacon.slot_phase_s=0.0173",
+        "beacon.clock_error_ppm=90",
+    ] {
+        cmd.args(["--set", s]);
+    }
+    sh(&mut cmd)
+}
 
 fn harness_elf(mode: &str) -> PathBuf {
     let name = if mode == "full" {
@@ -131,7 +177,11 @@ fn source_args(recording: Option<&PathBuf>, synthetic: Option<f64>) -> Vec<Strin
 
 pub fn run(args: &McuBenchArgs) -> Result<()> {
     if args.lock {
-        return lock_bench();
+        lock_bench()?;
+        if let Some(rec) = &args.samples {
+            lock_replay(rec)?;
+        }
+        return Ok(());
     }
     let mut extra = Vec::new();
     if args.mode == "full" {
@@ -203,9 +253,16 @@ pub fn test_steps() -> Vec<Step> {
                 bench(&test_source(), "full", false, &extra)
             },
         ),
-        // The receiver's slot lock on the Cortex-M4: it must lock (its cost is printed).
-        Step::external("mcu-bench slot lock: QEMU Cortex-M4, locks", |_| {
-            lock_bench()
-        }),
+        // The receiver's slot lock on the Cortex-M4: it must lock (its cost is printed), and
+        // replayed on a twin recording's raw samples it must settle the same slots as the host.
+        Step::external(
+            "mcu-bench slot lock: QEMU Cortex-M4, locks, replays recorded samples",
+            |_| {
+                lock_bench()?;
+                let rec = root().join("target/mcu-bench-lock-samples.mcap");
+                record_samples(&rec)?;
+                lock_replay(&rec)
+            },
+        ),
     ]
 }

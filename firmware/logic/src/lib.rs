@@ -28,6 +28,7 @@ pub mod pins;
 pub mod ring;
 pub mod selftest;
 pub mod settled;
+pub mod settled_digest;
 pub mod slot_lock;
 pub mod stack;
 #[cfg(test)]

@@ -153,3 +153,36 @@ pub fn take_correction<const N: usize>(
         sampler.apply(c);
     }
 }
+
+/// The two mailboxes' ends between the sample interrupt and the main loop.
+#[derive(Debug)]
+pub struct LockMail<'a> {
+    /// The interrupt hands finished frames out here...
+    pub frames_tx: &'a mut Sender<LockFrame>,
+    /// ...and the main loop takes them here.
+    pub frames_rx: &'a mut Receiver<LockFrame>,
+    /// The main loop offers corrections here...
+    pub corrections_tx: &'a mut Sender<Correction>,
+    /// ...and the interrupt takes them here.
+    pub corrections_rx: &'a mut Receiver<Correction>,
+}
+
+/// One sample through the device's split path at once, as a replay of recorded samples runs
+/// it: the interrupt's part (the waiting correction, the fold, a due frame handed out), then the
+/// main loop's frame-end step. On the device the main loop runs a few milliseconds later, which
+/// changes nothing: a correction is a phase offset, valid whenever it is applied.
+pub fn replay_sample<const N: usize>(
+    sampler: &mut LockSampler<N>,
+    ctl: &mut LockLoop,
+    mail: &mut LockMail<'_>,
+    raw: &[u16; N],
+    now_us: u64,
+) -> LockSample<N> {
+    take_correction(sampler, mail.corrections_rx);
+    let o = sampler.on_sample(raw, now_us);
+    if o.frame_due {
+        sampler.export(mail.frames_tx);
+    }
+    run_lock_step(ctl, mail.frames_rx, mail.corrections_tx);
+    o
+}

@@ -21,6 +21,18 @@
 //!      main_max_insns <g>
 //! ```
 //!
+//! **Replay.** When QEMU's working directory holds [`REPLAY_FILE`] (recorded samples, written
+//! by `inlock-mcu-bench --lock-replay` from a recording's `/inlock/adc_samples`), the harness
+//! runs the same split path on those samples instead and writes
+//!
+//! ```text
+//! LOCK_REPLAY <state> samples <n> settled <k> digest <16 hex digits>
+//! ```
+//!
+//! into `mcu-bench-output.txt` (as the estimator harness does): the fingerprint of every settled
+//! slot (`inlock_fw_logic::settled_digest`), which the host computes from the same samples with
+//! the same code (`lock_sampler::replay_sample`): equal digests are the lock's bit-identity.
+//!
 //! `isr_max_without_export_insns` is the worst sample that ends no frame (the fold alone, and a
 //! slot's close). `isr_margin_cycles` is `tick_cycles − adc_cycles − isr_max_insns`: the margin if every
 //! instruction took one cycle; `isr_fits_to_cpi` is the cycles per instruction up to which the
@@ -46,8 +58,11 @@ use inlock_fw_logic::adc_timing;
 use inlock_fw_logic::app::{SAMPLE_RATE_HZ, SlotSampler};
 use inlock_fw_logic::beacon::SLOT_US;
 use inlock_fw_logic::handoff::Handoff;
-use inlock_fw_logic::lock_sampler::{LockSampler, run_lock_step, sequence, take_correction};
+use inlock_fw_logic::lock_sampler::{
+    LockMail, LockSampler, replay_sample, run_lock_step, sequence, take_correction,
+};
 use inlock_fw_logic::pins::{ANALOG_THREE_LEDS, THREE_LED_CHANNELS};
+use inlock_fw_logic::settled_digest::SettledDigest;
 use inlock_fw_logic::slot_lock::{Correction, LockFrame, LockLoop, LockState, SAMPLE_US};
 use line::Line;
 use systick::elapsed;
@@ -60,6 +75,13 @@ const SAMPLES: u32 = 40_000;
 const CORE_HZ: u32 = 72_000_000;
 /// Core cycles per sample tick.
 const TICK_CYCLES: u32 = CORE_HZ / SAMPLE_RATE_HZ;
+
+/// Recorded samples to replay: `INLS`, sample count (u32), first sample's time (u64, µs),
+/// period (u32, µs), the beacon's LEDs (u32), then per sample the nine channels' counts (u16)
+/// in `pins::ANALOG_THREE_LEDS` order, all little-endian.
+const REPLAY_FILE: &core::ffi::CStr = c"lock_samples.bin";
+/// Magic of [`REPLAY_FILE`].
+const REPLAY_MAGIC: [u8; 4] = *b"INLS";
 
 /// The mailboxes between the two parts, as in firmware/teensy main.rs.
 static LOCK_FRAME: Handoff<LockFrame> = Handoff::new(LockFrame::new());
@@ -79,6 +101,18 @@ fn main() -> ! {
         semihosting::exit(2)
     };
     systick::start(&mut cp.SYST);
+    if let Some(h) = semihosting::open(REPLAY_FILE, 1) {
+        // Its line goes to the estimator harness's output file, which the host tool reads.
+        let Some(file_out) = semihosting::open(c"mcu-bench-output.txt", 5) else {
+            semihosting::exit(2)
+        };
+        replay(
+            h,
+            file_out,
+            (&mut frames_tx, &mut frames_rx),
+            (&mut corr_tx, &mut corr_rx),
+        )
+    }
 
     let seq = sequence(3);
     let mut free = SlotSampler::<THREE_LED_CHANNELS>::new();
@@ -192,6 +226,77 @@ fn main() -> ! {
     } else {
         0
     })
+}
+
+/// Runs the lock's split path on the recorded samples of `file` and prints their fingerprint.
+fn replay(
+    file: u32,
+    out: u32,
+    frames: (
+        &mut inlock_fw_logic::handoff::Sender<LockFrame>,
+        &mut inlock_fw_logic::handoff::Receiver<LockFrame>,
+    ),
+    corr: (
+        &mut inlock_fw_logic::handoff::Sender<Correction>,
+        &mut inlock_fw_logic::handoff::Receiver<Correction>,
+    ),
+) -> ! {
+    let mut head = [0u8; 24];
+    if semihosting::read(file, &mut head) != head.len() || head[..4] != REPLAY_MAGIC {
+        semihosting::exit(5)
+    }
+    let samples = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
+    let t0_us = u64::from_le_bytes(core::array::from_fn(|i| head[8 + i]));
+    let period_us = u32::from_le_bytes([head[16], head[17], head[18], head[19]]);
+    let leds = head[20];
+    if !(1..=3).contains(&leds) {
+        semihosting::exit(5)
+    }
+    let mut sampler = LockSampler::with_pins(leds, &ANALOG_THREE_LEDS);
+    let mut ctl = LockLoop::new(
+        sequence(leds),
+        inlock_fw_logic::lock_sampler::MIN_CONTRAST_V,
+    );
+    let mut digest = SettledDigest::new();
+    const BYTES: usize = 2 * THREE_LED_CHANNELS;
+    let mut buf = [0u8; 60 * BYTES];
+    let mut k = 0u32;
+    while k < samples {
+        let want = ((samples - k) as usize).min(60) * BYTES;
+        if semihosting::read(file, &mut buf[..want]) != want {
+            semihosting::exit(5)
+        }
+        for chunk in buf[..want].chunks_exact(BYTES) {
+            let raw: [u16; THREE_LED_CHANNELS] =
+                core::array::from_fn(|c| u16::from_le_bytes([chunk[2 * c], chunk[2 * c + 1]]));
+            let now_us = t0_us + u64::from(k) * u64::from(period_us);
+            let mut mail = LockMail {
+                frames_tx: &mut *frames.0,
+                frames_rx: &mut *frames.1,
+                corrections_tx: &mut *corr.0,
+                corrections_rx: &mut *corr.1,
+            };
+            let o = replay_sample(&mut sampler, &mut ctl, &mut mail, &raw, now_us);
+            if let Some(s) = &o.settled {
+                digest.push(s);
+            }
+            k += 1;
+        }
+    }
+    let state = match sampler.lock().state() {
+        LockState::Searching => "searching",
+        LockState::Tracking => "tracking",
+        LockState::Locked => "locked",
+    };
+    let mut line = Line::new();
+    let _ = writeln!(
+        line,
+        "LOCK_REPLAY {state} samples {samples} settled {} digest {:016x}",
+        digest.slots(),
+        digest.hash()
+    );
+    semihosting::write(out, line.bytes());
+    semihosting::exit(0)
 }
 
 #[panic_handler]

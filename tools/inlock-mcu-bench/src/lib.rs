@@ -113,6 +113,7 @@ pub struct McuRun {
 // The harness's own word order, compiled here too so that the two cannot disagree.
 #[path = "../../../firmware/qemu-bench/src/estimate_words.rs"]
 mod estimate_words;
+pub mod lock_replay;
 pub use estimate_words::{ESTIMATE_WORDS, estimate_words};
 
 /// The estimate at `t_us` with `health` whose floats are the bits `w` ([`estimate_words`]'s

@@ -67,6 +67,11 @@ struct Args {
     /// Run QEMU in this directory and keep the harness's input and output files there.
     #[arg(long, value_name = "DIR")]
     keep: Option<PathBuf>,
+    /// Replay the slot lock on the recording's raw samples (`/inlock/adc_samples`) instead of
+    /// the estimator: `--harness` is then `inlock-qemu-bench-lock`; the settled slots' digests
+    /// on the Cortex-M4 and on this machine must be equal.
+    #[arg(long, conflicts_with_all = ["synthetic", "calibration"])]
+    lock_replay: bool,
 }
 
 /// Which estimator the harness runs.
@@ -162,8 +167,65 @@ fn load(args: &Args) -> Result<Loaded> {
     })
 }
 
+/// `--lock-replay`: the slot lock on recorded samples, QEMU against the host.
+fn lock_replay(args: &Args) -> Result<()> {
+    use inlock_mcu_bench::lock_replay::{REPLAY_FILE, host_replay, parse_line, replay_file};
+    let Some(path) = &args.recording else {
+        bail!("--lock-replay needs a recording with raw samples (REC.mcap)");
+    };
+    let rec = Recording::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let leds = rec
+        .frames
+        .iter()
+        .find_map(|f| match &f.frame.msg {
+            DeviceMsg::Hello(h) => Some(h.led_count),
+            _ => None,
+        })
+        .with_context(|| format!("{}: no Hello (the beacon's LED count)", path.display()))?;
+    let file = replay_file(&rec.adc_samples, leds)
+        .with_context(|| format!("{}: raw samples", path.display()))?;
+    let tmp = tempfile::tempdir()?;
+    let dir = args
+        .keep
+        .clone()
+        .unwrap_or_else(|| tmp.path().to_path_buf());
+    std::fs::create_dir_all(&dir)?;
+    std::fs::write(dir.join(REPLAY_FILE), &file)?;
+    // QEMU runs in `dir`: the harness by its absolute path.
+    let harness = std::fs::canonicalize(&args.harness)
+        .with_context(|| format!("harness {}", args.harness.display()))?;
+    let out = run_qemu(
+        &args.qemu,
+        &harness,
+        &dir,
+        Duration::from_secs(args.timeout_s),
+    )?;
+    let mcu = parse_line(&out)?;
+    let host = host_replay(&rec.adc_samples, leds)?;
+    println!(
+        "slot lock replayed on {} ({} LEDs): {} samples, {} settled slots, lock {}",
+        path.display(),
+        leds,
+        host.samples,
+        host.settled,
+        host.state
+    );
+    println!(
+        "  digest on the Cortex-M4 (QEMU) {:016x}, on the host {:016x}",
+        mcu.digest, host.digest
+    );
+    if mcu != host {
+        bail!("the lock's replay differs between the Cortex-M4 and the host: {mcu:?} vs {host:?}");
+    }
+    println!("  bit-identical");
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
+    if args.lock_replay {
+        return lock_replay(&args);
+    }
     let Loaded {
         source,
         cfg,

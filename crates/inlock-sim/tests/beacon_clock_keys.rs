@@ -3,12 +3,13 @@
 //! refused out of range naming the key.
 
 use std::path::PathBuf;
-use std::process::Command;
 
 use inlock_sim::scenario::{Scenario, ScenarioError};
 
+mod common;
+
 fn scenarios() -> Vec<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/scenarios");
+    let dir = common::repo().join("data/scenarios");
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .expect("data/scenarios")
         .map(|e| e.expect("entry").path())
@@ -73,12 +74,10 @@ fn out_of_range_values_are_refused_by_key() {
 #[test]
 fn inlock_sim_run_refuses_a_bad_phase_and_takes_a_good_one() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let scenario =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/scenarios/default.toml");
     let run = |phase: &str| {
-        Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+        common::sim()
             .args(["run", "--scenario"])
-            .arg(&scenario)
+            .arg(common::scenario_path("default"))
             .args(["--out", "r.mcap", "--duration", "0.5", "--set"])
             .arg(format!("beacon.slot_phase_s={phase}"))
             .args(["--set", "beacon.clock_error_ppm=120"])

@@ -8,9 +8,6 @@
 //! by `inlock-sim calibrate-both` on the calibration scenario at 2 m) instead of one calibration
 //! run per cell and seed, so that a debug build runs it in seconds.
 
-use std::path::PathBuf;
-
-use inlock_core::calibration::Calibration;
 use inlock_core::config::{Config, Mode};
 use inlock_core::{Estimate, Estimator, Health};
 use inlock_sim::bound;
@@ -20,9 +17,8 @@ use inlock_sim::run::{Truth, interpolate, simulate};
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep::config_for;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::repo;
 
 /// Seconds after the first estimate that are not scored (the bound skips as many after the
 /// first frame): `inlock-sim compare`'s warm-up.
@@ -107,9 +103,8 @@ fn run_cell(height_m: f64, speed_m_s: f64, seeds: &[u64], duration_s: f64) -> Ce
         format!("duration_s={duration_s}"),
         "optics.occlusion.rate_per_s=0.0".to_string(),
     ];
-    let sc = Scenario::load(&repo().join("data/scenarios/default.toml"), &sets).expect("scenario");
-    let cal =
-        Calibration::load(repo().join("data/calibration/full-sim.toml")).expect("calibration");
+    let sc = Scenario::load(&common::scenario_path("default"), &sets).expect("scenario");
+    let cal = common::calibration("full-sim");
     let mut cell = Cell::default();
     for &seed in seeds {
         let out = simulate(&sc, seed);
@@ -197,25 +192,17 @@ fn full_mode_position_is_within_1_5x_of_the_posterior_bound_in_the_eq1_world() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// The `inlock-sim` binary, run from the repository root.
 fn sim() -> std::process::Command {
-    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_inlock-sim"));
+    let mut c = common::sim();
     c.current_dir(repo());
     c
 }
 
 fn bound_json(args: &[&str]) -> serde_json::Value {
-    let out = sim()
-        .arg("bound")
-        .args(args)
-        .arg("--json")
-        .output()
-        .expect("inlock-sim runs");
-    assert!(
-        out.status.success(),
-        "inlock-sim bound {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON")
+    common::json(&common::succeeds(
+        sim().arg("bound").args(args).arg("--json"),
+    ))
 }
 
 /// `inlock-sim bound REC.mcap` along a recording's ground-truth channel (motion-capture noise of

@@ -1,26 +1,10 @@
 //! The command line end to end: run a calibration sweep, calibrate from its recording, run an
 //! evaluation with that calibration, and score it with `eval --json` (its documented keys).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn sim(args: &[&str], dir: &Path) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run inlock-sim");
-    assert!(
-        out.status.success(),
-        "inlock-sim {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{repo, sim_in as sim};
 
 /// `inlock-sim eval REC --mode MODE --calibration CAL --json` in `dir`: the (x, y) RMSE, m.
 fn eval_rmse(rec: &str, mode: &str, calibration: &str, dir: &Path) -> (f64, f64) {
@@ -178,7 +162,7 @@ fn eval_paper_and_full_on_the_same_recording() {
     );
     assert!(full <= paper, "paper {paper} m, full {full} m");
     // The recording's own calibration has no model table: refused, naming the fix.
-    let out = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+    let out = common::sim()
         .args(["eval", "eval.mcap", "--mode", "full"])
         .current_dir(d)
         .output()

@@ -1,20 +1,16 @@
 //! The same scenario and seed give byte-identical recordings; another seed does not.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use inlock_sim::record::{RecordOptions, write_recording};
 use inlock_sim::run::simulate;
 use inlock_sim::scenario::Scenario;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 fn record(sc: &Scenario, seed: u64, path: &Path) -> Vec<u8> {
     let cfg = inlock_sim::sweep::config_for(sc, &inlock_core::config::Config::paper_default());
-    let cal =
-        inlock_core::calibration::Calibration::load(repo().join("data/calibration/paper-sim.toml"))
-            .expect("shipped calibration");
+    let cal = common::calibration("paper-sim");
     write_recording(
         path,
         sc,
@@ -33,11 +29,8 @@ fn record(sc: &Scenario, seed: u64, path: &Path) -> Vec<u8> {
 
 #[test]
 fn same_scenario_and_seed_give_the_same_bytes() {
-    let sc = Scenario::load(
-        &repo().join("data/scenarios/default.toml"),
-        &["duration_s=8".into()],
-    )
-    .expect("scenario");
+    let sc = Scenario::load(&common::scenario_path("default"), &["duration_s=8".into()])
+        .expect("scenario");
     let dir = tempfile::tempdir().expect("tempdir");
     let a = record(&sc, 42, &dir.path().join("a.mcap"));
     let b = record(&sc, 42, &dir.path().join("b.mcap"));

@@ -32,9 +32,8 @@ use inlock_sim::record::{self, RecordOptions, write_recording};
 use inlock_sim::run::simulate;
 use inlock_sim::scenario::Scenario;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::repo;
 
 fn golden_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden.toml")

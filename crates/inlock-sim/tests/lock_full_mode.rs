@@ -9,8 +9,6 @@
 //!
 //! `cargo test -p inlock-sim --test lock_full_mode -- --nocapture` prints every cell.
 
-use std::path::PathBuf;
-
 use inlock_core::Estimator;
 use inlock_core::calibration::Calibration;
 use inlock_core::config::{Config, Mode};
@@ -19,6 +17,8 @@ use inlock_sim::run::{Event, SampleLevelRun, SimOutput, simulate_sample_level};
 use inlock_sim::scenario::Scenario;
 use rayon::prelude::*;
 
+mod common;
+
 /// Simulated seconds per cell: the lock (under 1 s), full mode's acquisition and warm-up
 /// (`compare::WARMUP_S` after it), then a few seconds of scored frames (~20 frames/s).
 const DURATION_S: f64 = 8.0;
@@ -26,10 +26,6 @@ const DURATION_S: f64 = 8.0;
 const PHASES: [f64; 4] = [0.0, 0.27, 0.51, 0.83];
 /// Clock errors, ppm.
 const ERRORS_PPM: [f64; 3] = [-150.0, 0.0, 150.0];
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 /// How full mode times each frame's LEDs.
 #[derive(Clone, Copy)]
@@ -109,9 +105,8 @@ struct Cell {
 
 #[test]
 fn locked_full_mode_matches_the_synchronised_receiver_and_beats_the_free_running_one() {
-    let path = repo().join("data/scenarios/default.toml");
-    let cal =
-        Calibration::load(repo().join("data/calibration/full-sim.toml")).expect("calibration");
+    let path = common::scenario_path("default");
+    let cal = common::calibration("full-sim");
     let grid: Vec<(usize, f64, f64)> = PHASES
         .iter()
         .flat_map(|&p| ERRORS_PPM.iter().map(move |&e| (p, e)))

@@ -5,15 +5,11 @@
 //! `inlock_core::model::amplitudes` (f32) that the simulator uses, and compared with what the
 //! recording holds after the wire (f32) and the recorder.
 
-use std::path::PathBuf;
-
 use inlock_host::recording::Recording;
 use inlock_sim::scenario::Scenario;
 use inlock_wire::DeviceMsg;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 /// Hamilton rotation of v by q = [w, x, y, z].
 fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
@@ -57,7 +53,7 @@ fn eq1(sc: &Scenario, led: usize, pd_world: [f64; 3], normal: [f64; 3]) -> f64 {
 
 #[test]
 fn noise_free_amplitudes_equal_eq1_at_the_recorded_true_pose() {
-    let path = repo().join("data/scenarios/model-check.toml");
+    let path = common::scenario_path("model-check");
     let sc = Scenario::load(&path, &[])
         .expect("model-check scenario")
         .without_noise();

@@ -3,21 +3,16 @@
 //! and zero rate, multiplexing samples the LEDs at different poses, the occlusion schedule
 //! darkens the photodiodes it names, and `--noise off` removes the randomness.
 
-use std::path::PathBuf;
-
 use inlock_sim::robot::{Floor, Motion, build_path, drive};
 use inlock_sim::run::{Event, simulate};
 use inlock_sim::scenario::{Scenario, TrajectoryCfg};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 fn default(over: &[&str]) -> Scenario {
-    let o: Vec<String> = over.iter().map(|s| s.to_string()).collect();
-    Scenario::load(&repo().join("data/scenarios/default.toml"), &o).expect("default scenario")
+    common::scenario("default", over)
 }
 
 #[test]

@@ -2,23 +2,13 @@
 //! room's reflections converging with the discretisation, hardware units fixed by their seeds,
 //! and the ambient light reaching the channels.
 
-use std::path::PathBuf;
-
 use inlock_sim::optics::Optics;
 use inlock_sim::robot::TruePose;
-use inlock_sim::scenario::Scenario;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn load(name: &str, over: &[&str]) -> Scenario {
-    let o: Vec<String> = over.iter().map(|s| s.to_string()).collect();
-    Scenario::load(&repo().join(format!("data/scenarios/{name}.toml")), &o)
-        .unwrap_or_else(|e| panic!("{name}: {e}"))
-}
+mod common;
+use common::scenario as load;
 
 fn random_pose(rng: &mut ChaCha8Rng) -> TruePose {
     let roll: f64 = rng.random_range(-0.2..0.2);

@@ -5,8 +5,6 @@
 //! Goes through recordings like a user would: `run` → MCAP → `calibrate` from the recording →
 //! `run` again with another seed → estimator on the recording's inputs → scores.
 
-use std::path::PathBuf;
-
 use inlock_sim::calibrate::{FitOptions, fit_paper};
 use inlock_sim::eval::{self, PAPER};
 use inlock_sim::record::{self, RecordOptions};
@@ -14,9 +12,7 @@ use inlock_sim::run::simulate;
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep::config_for;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 #[test]
 fn paper_mode_lands_within_30_percent_of_the_paper() {
@@ -24,8 +20,7 @@ fn paper_mode_lands_within_30_percent_of_the_paper() {
     let cfg0 = inlock_core::config::Config::paper_default();
 
     // Calibration run: the sweep, seed 1.
-    let cal_sc =
-        Scenario::load(&repo().join("data/scenarios/calibration.toml"), &[]).expect("scenario");
+    let cal_sc = Scenario::load(&common::scenario_path("calibration"), &[]).expect("scenario");
     assert!(matches!(
         cal_sc.trajectory,
         inlock_sim::scenario::TrajectoryCfg::CalibrationSweep { .. }
@@ -52,7 +47,7 @@ fn paper_mode_lands_within_30_percent_of_the_paper() {
     .expect("fit");
 
     // Evaluation run: the figure-eight, seed 2.
-    let sc = Scenario::load(&repo().join("data/scenarios/default.toml"), &[]).expect("scenario");
+    let sc = Scenario::load(&common::scenario_path("default"), &[]).expect("scenario");
     assert!(matches!(
         sc.trajectory,
         inlock_sim::scenario::TrajectoryCfg::FigureEight { .. }

@@ -3,8 +3,6 @@
 //! times are the fixed ones (the amplitude twin's frames all share one schedule), a different
 //! estimate when they differ; frames pushed plainly between timed ones use the configuration's.
 
-use std::path::PathBuf;
-
 use inlock_core::calibration::Calibration;
 use inlock_core::config::{Config, Mode};
 use inlock_core::full::config::led_time_offsets;
@@ -12,9 +10,7 @@ use inlock_core::{Estimate, Estimator, Input, MAX_LEDS};
 use inlock_sim::run::{Event, simulate};
 use inlock_sim::scenario::Scenario;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 /// Runs `cfg` on `events`, each frame pushed with the LED times `times` gives it (`None`: the
 /// configured offsets, `Estimator::push`).
@@ -43,13 +39,9 @@ fn run(
 
 #[test]
 fn per_frame_times_equal_to_the_fixed_ones_give_the_same_bits_and_others_do_not() {
-    let sc = Scenario::load(
-        &repo().join("data/scenarios/default.toml"),
-        &["duration_s=6".into()],
-    )
-    .expect("scenario");
-    let cal =
-        Calibration::load(repo().join("data/calibration/full-sim.toml")).expect("calibration");
+    let sc = Scenario::load(&common::scenario_path("default"), &["duration_s=6".into()])
+        .expect("scenario");
+    let cal = common::calibration("full-sim");
     let out = simulate(&sc, 11);
     let mut cfg = inlock_sim::sweep::config_for(&sc, &Config::paper_default());
     cfg.mode = Mode::Full;

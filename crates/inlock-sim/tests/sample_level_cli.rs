@@ -3,47 +3,32 @@
 //! `inlock-sim eval --mode full --calibration FILE` scores it; a scenario with ambient light
 //! refuses the sample level by its key.
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::{json, repo, scenario_path, sim, succeeds};
 
 #[test]
 fn a_locked_sample_level_recording_is_scored_by_eval_full() {
     let dir = tempfile::tempdir().expect("tempdir");
     let rec = dir.path().join("locked.mcap");
-    let run = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
-        .args(["run", "--scenario"])
-        .arg(repo().join("data/scenarios/default.toml"))
-        .arg("--out")
-        .arg(&rec)
-        .args(["--duration", "6", "--seed", "3"])
-        .args(["--set", "receiver.sample_level=locked"])
-        .args(["--set", "beacon.slot_phase_s=0.0311"])
-        .args(["--set", "beacon.clock_error_ppm=-120"])
-        .output()
-        .expect("run inlock-sim");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
+    succeeds(
+        sim()
+            .args(["run", "--scenario"])
+            .arg(scenario_path("default"))
+            .arg("--out")
+            .arg(&rec)
+            .args(["--duration", "6", "--seed", "3"])
+            .args(["--set", "receiver.sample_level=locked"])
+            .args(["--set", "beacon.slot_phase_s=0.0311"])
+            .args(["--set", "beacon.clock_error_ppm=-120"]),
     );
-    let eval = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
-        .arg("eval")
-        .arg(&rec)
-        .args(["--mode", "full", "--json", "--calibration"])
-        .arg(repo().join("data/calibration/full-sim.toml"))
-        .output()
-        .expect("run inlock-sim eval");
-    assert!(
-        eval.status.success(),
-        "{}",
-        String::from_utf8_lossy(&eval.stderr)
+    let eval = succeeds(
+        sim()
+            .arg("eval")
+            .arg(&rec)
+            .args(["--mode", "full", "--json", "--calibration"])
+            .arg(repo().join("data/calibration/full-sim.toml")),
     );
-    let v: serde_json::Value =
-        serde_json::from_slice(&eval.stdout).expect("eval --json prints one JSON object");
+    let v = json(&eval);
     let frames = v["frames"].as_u64().expect("frames");
     // ~22 locked frames per second over the 6 s after the warm-up.
     assert!(frames > 50, "{v}");
@@ -62,10 +47,10 @@ fn a_locked_sample_level_recording_is_scored_by_eval_full() {
 #[test]
 fn ambient_light_refuses_the_sample_level_by_its_key() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let run = Command::new(env!("CARGO_BIN_EXE_inlock-sim"))
+    let run = sim()
         .current_dir(dir.path())
         .args(["run", "--scenario"])
-        .arg(repo().join("data/scenarios/realistic.toml"))
+        .arg(scenario_path("realistic"))
         .args(["--out", "never.mcap", "--duration", "0.5"])
         .args(["--set", "receiver.sample_level=synchronised"])
         .output()

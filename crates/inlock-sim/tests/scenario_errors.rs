@@ -1,16 +1,14 @@
 //! Malformed scenarios are refused with the file, the key and what was expected; overrides
 //! apply by dotted path.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use inlock_sim::scenario::{Scenario, ScenarioError};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
 
 fn default_text() -> String {
-    std::fs::read_to_string(repo().join("data/scenarios/default.toml")).expect("default.toml")
+    std::fs::read_to_string(common::scenario_path("default")).expect("default.toml")
 }
 
 fn load_str(text: &str) -> Result<Scenario, ScenarioError> {
@@ -20,7 +18,7 @@ fn load_str(text: &str) -> Result<Scenario, ScenarioError> {
 #[test]
 fn shipped_scenarios_load() {
     for name in ["default", "model-check", "calibration"] {
-        let p = repo().join(format!("data/scenarios/{name}.toml"));
+        let p = common::scenario_path(name);
         let sc = Scenario::load(&p, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(sc.name, name);
     }
@@ -84,7 +82,7 @@ fn syntax_error_names_the_file_and_line() {
 
 #[test]
 fn overrides_apply_by_dotted_path_and_are_checked() {
-    let p = repo().join("data/scenarios/default.toml");
+    let p = common::scenario_path("default");
     let sc = Scenario::load(
         &p,
         &[
@@ -153,7 +151,7 @@ fn cli_refuses_a_malformed_scenario_with_file_and_key() {
 
 fn realistic(over: &[&str]) -> Result<Scenario, ScenarioError> {
     let o: Vec<String> = over.iter().map(|s| s.to_string()).collect();
-    Scenario::load(&repo().join("data/scenarios/realistic.toml"), &o)
+    Scenario::load(&common::scenario_path("realistic"), &o)
 }
 
 fn refused(over: &[&str]) -> String {
@@ -171,7 +169,7 @@ fn shipped_optics_scenarios_load() {
         "super-gaussian",
         "super-gaussian-calibration",
     ] {
-        let p = repo().join(format!("data/scenarios/{name}.toml"));
+        let p = common::scenario_path(name);
         let sc = Scenario::load(&p, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(sc.name, name);
         assert!(sc.beacon.leds.iter().all(|l| l.pattern.is_some()), "{name}");
@@ -272,7 +270,7 @@ fn room_and_ambient_values_out_of_range_are_refused() {
 
 #[test]
 fn ambient_light_needs_a_front_end() {
-    let p = repo().join("data/scenarios/default.toml");
+    let p = common::scenario_path("default");
     match Scenario::load(&p, &["ambient={irradiance_w_m2=0.5}".into()]) {
         Err(e) => {
             let e = e.to_string();

@@ -5,7 +5,7 @@
 //! for bit. [`Block`] holds a frame's updates; [`Ekf::update_ln_f32`] is the fallback and the
 //! reference.
 
-use super::ekf::{Ekf, IC, IPSI, IX, IY, IZ, N, Update};
+use super::ekf::{Ekf, IC, IPSI, IX, IY, IZ, N, Row, Update};
 use super::fault::{self, Fault};
 use crate::ieee::{sf, sfv};
 
@@ -330,8 +330,14 @@ impl Block<'_> {
         r: f32,
         gate: f32,
     ) -> Update {
-        self.update(Innovation::Given(nu), h, i_off, h_off, r, gate)
-            .0
+        let row = Row {
+            h: *h,
+            i_off,
+            h_off,
+            r,
+            gate,
+        };
+        self.update(Innovation::Given(nu), &row).0
     }
 
     /// [`Ekf::update_ln`] within the block with the innovation taken at the current state:
@@ -347,14 +353,21 @@ impl Block<'_> {
         r: f32,
         gate: f32,
     ) -> (Update, f32) {
-        self.update(Innovation::Residual(res), h, i_off, h_off, r, gate)
+        let row = Row {
+            h: *h,
+            i_off,
+            h_off,
+            r,
+            gate,
+        };
+        self.update(Innovation::Residual(res), &row)
     }
 
     /// `res - h (x - x_open)` in f32 (the fallback's innovation).
-    fn residual_f32(&self, res: f32, h: &[f32; 4], i_off: usize, h_off: f32) -> f32 {
+    fn residual_f32(&self, res: f32, row: &Row) -> f32 {
         let (x, x0) = (self.x(), &self.x_open);
-        let i_off = i_off.min(N - 1);
-        let (x, x0, h) = (sfv(x), sfv(*x0), sfv(*h));
+        let (i_off, h_off) = (row.i_off.min(N - 1), row.h_off);
+        let (x, x0, h) = (sfv(x), sfv(*x0), sfv(row.h));
         let dx = |i: usize| x[i] - x0[i];
         let dpsi = sf(super::solve::wrap(dx(IPSI).get()));
         let hdx = h[0] * dx(IX) + h[1] * dx(IY) + h[2] * dx(IZ) + h[3] * dpsi;
@@ -362,54 +375,48 @@ impl Block<'_> {
         (sf(res) - hdx).get()
     }
 
-    fn update(
-        &mut self,
-        innov: Innovation,
-        h: &[f32; 4],
-        i_off: usize,
-        h_off: f32,
-        r: f32,
-        gate: f32,
-    ) -> (Update, f32) {
+    fn update(&mut self, innov: Innovation, row: &Row) -> (Update, f32) {
         if self.fixed {
             // The integer innovation needs the change since the opening in `d` alone.
             let innov = match innov {
                 Innovation::Residual(res) if self.rebased => {
-                    Innovation::Given(self.residual_f32(res, h, i_off, h_off))
+                    Innovation::Given(self.residual_f32(res, row))
                 }
                 other => other,
             };
-            let u = fixed_update(
-                &mut self.d,
-                &mut self.fp,
-                &mut self.touched,
-                innov,
-                h,
-                i_off,
-                h_off,
-                r,
-                gate,
-            );
+            let u = fixed_update(&mut self.d, &mut self.fp, &mut self.touched, innov, row);
             if let Some(u) = u {
                 return u;
             }
             // The block form cannot take this update: f32 for it, then reload.
             self.flush();
-            let nu = self.nu_f32(innov, h, i_off, h_off);
-            let u = self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate);
+            let nu = self.nu_f32(innov, row);
+            let u = self.f32_update(nu, row);
             self.rebased = true;
             self.fixed = self.fp.load(&self.ekf.P);
             return (u, nu);
         }
-        let nu = self.nu_f32(innov, h, i_off, h_off);
+        let nu = self.nu_f32(innov, row);
         self.rebased = true;
-        (self.ekf.update_ln_f32(nu, h, i_off, h_off, r, gate), nu)
+        (self.f32_update(nu, row), nu)
     }
 
-    fn nu_f32(&self, innov: Innovation, h: &[f32; 4], i_off: usize, h_off: f32) -> f32 {
+    /// The fallback: [`Ekf::update_ln_f32`] on the f32 state and covariance.
+    fn f32_update(&mut self, nu: f32, row: &Row) -> Update {
+        let Row {
+            h,
+            i_off,
+            h_off,
+            r,
+            gate,
+        } = *row;
+        self.ekf.update_ln_f32(nu, &h, i_off, h_off, r, gate)
+    }
+
+    fn nu_f32(&self, innov: Innovation, row: &Row) -> f32 {
         match innov {
             Innovation::Given(nu) => nu,
-            Innovation::Residual(res) => self.residual_f32(res, h, i_off, h_off),
+            Innovation::Residual(res) => self.residual_f32(res, row),
         }
     }
 }
@@ -434,18 +441,14 @@ impl Drop for Block<'_> {
 /// The state change `dx_i = d_i 2^(f_i + KX)`: the update adds `y_i a` (`a = nu / S`) to `d_i`
 /// as `A_i m_a 2^(T + sa + e_a - HPH_EXP - KX)` (`a = m_a 2^(e_a - F32_SIGNIFICAND_EXP)`), one rounding, and
 /// `h dx = 2^(T - F32_SIGNIFICAND_EXP + KX) Σ_k Y_k d_k` for a residual innovation (`h_k 2^(f_k) = Y_k 2^(T - F32_SIGNIFICAND_EXP)`).
-#[allow(clippy::too_many_arguments)]
 fn fixed_update(
     dx: &mut [i64; N],
     fp: &mut FixedP,
     touched: &mut [bool; N],
     innov: Innovation,
-    h: &[f32; 4],
-    i_off: usize,
-    h_off: f32,
-    r: f32,
-    gate: f32,
+    row: &Row,
 ) -> Option<(Update, f32)> {
+    let (i_off, r, gate) = (row.i_off, row.r, row.gate);
     if !(IC < i_off && i_off < N) {
         return None;
     }
@@ -454,7 +457,7 @@ fn fixed_update(
         return None;
     }
     // The row's non-zeros: x, y, z, yaw, the common gain (1) and the channel's offset.
-    let idx = [IX, IY, IZ, IPSI, IC, i_off];
+    let idx = row.indices();
     // Test-only injected bugs (`super::fault`): compiled away outside the tests.
     let idx = if fault::on(Fault::UpdateIndex) {
         [IX, IY, IY, IPSI, IC, i_off]
@@ -466,14 +469,7 @@ fn fixed_update(
     } else {
         6
     };
-    let hb = [
-        h[0].to_bits(),
-        h[1].to_bits(),
-        h[2].to_bits(),
-        h[3].to_bits(),
-        1.0f32.to_bits(),
-        h_off.to_bits(),
-    ];
+    let hb = row.values().map(f32::to_bits);
     // t_k = e(h_k) + f of its state; T the largest of the non-zero ones.
     let mut t = [0i32; 6];
     let mut tmax = i32::MIN;
@@ -648,7 +644,7 @@ fn fixed_update(
 
 #[cfg(test)]
 mod tests {
-    use super::super::ekf::tests::covariance;
+    use super::super::ekf::tests::{covariance, jacobian};
     use super::super::ekf::{IO, Update};
     use super::*;
 
@@ -662,12 +658,7 @@ mod tests {
             let learnt = case % 4 != 0;
             let p = covariance(&mut rng, learnt);
             let x: [f32; N] = core::array::from_fn(|_| rng.sym_f32());
-            let h = [
-                rng.sym_f32() * 3.0,
-                rng.sym_f32() * 3.0,
-                rng.sym_f32() * 5.0,
-                rng.sym_f32() * 0.3,
-            ];
+            let h = jacobian(&mut rng);
             let h_off = if learnt {
                 1.0 / (0.05 + rng.sym_f32().abs())
             } else {
@@ -729,12 +720,7 @@ mod tests {
             let mut steps = [0.0f32; N];
             for k in 0..6 {
                 let before = b.x;
-                let h = [
-                    rng.sym_f32() * 3.0,
-                    rng.sym_f32() * 3.0,
-                    rng.sym_f32() * 5.0,
-                    rng.sym_f32() * 0.3,
-                ];
+                let h = jacobian(&mut rng);
                 let h_off = if case % 5 != 0 {
                     2.0 + rng.sym_f32()
                 } else {
@@ -750,8 +736,14 @@ mod tests {
                     (ua, b.update_ln_f32(res, &h, i_off, h_off, 1e-4, 1e9))
                 } else {
                     let xa = blk.x();
-                    let row = [h[0], h[1], h[2], h[3], 1.0, h_off];
-                    let idx = [IX, IY, IZ, IPSI, IC, i_off];
+                    let nonzeros = Row {
+                        h,
+                        i_off,
+                        h_off,
+                        r: 1e-4,
+                        gate: 1e9,
+                    };
+                    let (row, idx) = (nonzeros.values(), nonzeros.indices());
                     let terms = idx.map(|i| f64::from(xa[i]) - f64::from(x[i]));
                     let hdx: f64 = (0..6).map(|k| f64::from(row[k]) * terms[k]).sum();
                     let size: f64 = (0..6).map(|k| (f64::from(row[k]) * terms[k]).abs()).sum();
@@ -831,12 +823,7 @@ mod tests {
             let r = if case % 2 == 0 { 1e-4 } else { 1e-6 };
             let mut blk = a.block();
             for k in 0..6 {
-                let h = [
-                    rng.sym_f32() * 3.0,
-                    rng.sym_f32() * 3.0,
-                    rng.sym_f32() * 5.0,
-                    rng.sym_f32() * 0.3,
-                ];
+                let h = jacobian(&mut rng);
                 let h_off = 2.0 + rng.sym_f32();
                 // Row 2 on x's index as its "offset": the block form refuses it.
                 let i_off = if k == 2 { IX } else { IO + k % 3 };

@@ -55,6 +55,39 @@ pub struct GEntry {
     pub g: f32,
 }
 
+/// One scalar measurement of a log amplitude: its Jacobian row, non-zero over x, y, z, yaw
+/// (`h`), the common log gain (1: it enters every log amplitude with unit weight) and the offset
+/// state `i_off` of the channel's photodiode (`h_off`); its variance `r`; and its gate (the
+/// update is rejected at `nu² / S > gate`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Row {
+    /// Over x, y, z and yaw.
+    pub h: [f32; 4],
+    /// The offset state of the channel's photodiode.
+    pub i_off: usize,
+    /// Over that offset state.
+    pub h_off: f32,
+    /// Measurement variance.
+    pub r: f32,
+    /// Innovation gate on `nu² / S`.
+    pub gate: f32,
+}
+
+impl Row {
+    /// The state indices of the row's non-zeros, in the order of [`Row::values`].
+    #[inline(always)]
+    pub fn indices(&self) -> [usize; 6] {
+        [IX, IY, IZ, IPSI, IC, self.i_off]
+    }
+
+    /// The row's non-zeros.
+    #[inline(always)]
+    pub fn values(&self) -> [f32; 6] {
+        let h = self.h;
+        [h[0], h[1], h[2], h[3], 1.0, self.h_off]
+    }
+}
+
 /// Outcome of a scalar update.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Update {
@@ -296,6 +329,16 @@ pub(crate) mod tests {
             }
         }
         p
+    }
+
+    /// A Jacobian row over x, y, z and yaw of the filter's magnitudes (per metre and radian).
+    pub(crate) fn jacobian(rng: &mut Rng) -> [f32; 4] {
+        [
+            rng.sym_f32() * 3.0,
+            rng.sym_f32() * 3.0,
+            rng.sym_f32() * 5.0,
+            rng.sym_f32() * 0.3,
+        ]
     }
 
     #[test]

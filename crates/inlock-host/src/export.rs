@@ -5,6 +5,7 @@ use std::io::Write;
 
 use inlock_wire::DeviceMsg;
 
+use crate::quaternion;
 use crate::recording::{GroundTruth, Recording};
 
 /// Column names of [`write_csv`], in order.
@@ -34,10 +35,7 @@ pub const MAX_TRUTH_GAP_US: u64 = 100_000;
 /// Roll, pitch, yaw (rad) of a body → world quaternion `[w, x, y, z]` with
 /// `R = Rz(yaw) Ry(pitch) Rx(roll)` (ROS / REP 103 convention).
 pub fn rpy_from_quaternion(q: [f64; 4]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let (roll, pitch, yaw) = quaternion::rotation(q).euler_angles();
     [roll, pitch, yaw]
 }
 
@@ -57,18 +55,10 @@ pub fn truth_at(sorted: &[GroundTruth], t_us: u64) -> Option<GroundTruth> {
     let position_m: [f64; 3] = std::array::from_fn(|k| {
         before.position_m[k] + s * (after.position_m[k] - before.position_m[k])
     });
-    let dot: f64 = (0..4).map(|k| before.q_wxyz[k] * after.q_wxyz[k]).sum();
-    let sign = if dot < 0.0 { -1.0 } else { 1.0 };
-    let q: [f64; 4] =
-        std::array::from_fn(|k| before.q_wxyz[k] + s * (sign * after.q_wxyz[k] - before.q_wxyz[k]));
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if n.is_nan() || n <= 0.0 {
-        return None;
-    }
     Some(GroundTruth {
         t_us,
         position_m,
-        q_wxyz: q.map(|v| v / n),
+        q_wxyz: quaternion::nlerp(before.q_wxyz, after.q_wxyz, s)?,
     })
 }
 

@@ -6,6 +6,7 @@ pub mod attitude;
 pub mod clock;
 pub mod export;
 pub mod health;
+pub mod quaternion;
 pub mod reader;
 pub mod record;
 pub mod recording;

@@ -10,8 +10,10 @@
 
 use inlock_core::error_model::UNOBSERVED_VAR;
 use inlock_wire::EstimateMsg;
-use nalgebra::{Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+
+use crate::quaternion;
 
 /// A rigid transform: the child frame's origin and orientation in the parent frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -36,8 +38,7 @@ impl Transform {
     };
 
     fn rotation(&self) -> UnitQuaternion<f64> {
-        let [w, x, y, z] = self.q_wxyz;
-        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z))
+        quaternion::rotation(self.q_wxyz)
     }
     fn translation(&self) -> Vector3<f64> {
         Vector3::from(self.translation_m)
@@ -143,8 +144,7 @@ fn base_in_map(
     q_wxyz: [f64; 4],
     f: &FrameConfig,
 ) -> ([f64; 3], [f64; 4], Vector3<f64>, UnitQuaternion<f64>) {
-    let [w, x, y, z] = q_wxyz;
-    let r_world_rx = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    let r_world_rx = quaternion::rotation(q_wxyz);
     let mount = &f.receiver_in_base;
     // base → world = (receiver → world) · (receiver → base)⁻¹.
     let r_world_base = r_world_rx * mount.rotation().inverse();
@@ -153,7 +153,7 @@ fn base_in_map(
     let r_map_world = f.beacon_in_map.rotation();
     let p = r_map_world * p_world_base + f.beacon_in_map.translation();
     let q = r_map_world * r_world_base;
-    (p.into(), [q.w, q.i, q.j, q.k], lever, r_map_world)
+    (p.into(), quaternion::wxyz(&q), lever, r_map_world)
 }
 
 /// The base frame's pose in the map for a receiver pose in InLock's world (ground truth).

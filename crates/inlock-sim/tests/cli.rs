@@ -4,7 +4,25 @@
 use std::path::Path;
 
 mod common;
-use common::{repo, sim_in as sim};
+use common::sim_in as sim;
+
+/// `inlock-sim run --scenario data/scenarios/NAME.toml --seed SEED --duration SECS ARGS --out OUT`
+/// in `dir`.
+fn run(name: &str, seed: &str, secs: &str, args: &[&str], out: &str, dir: &Path) {
+    let scenario = common::scenario_path(name).display().to_string();
+    let mut a = vec![
+        "run",
+        "--scenario",
+        &scenario,
+        "--seed",
+        seed,
+        "--duration",
+        secs,
+    ];
+    a.extend_from_slice(args);
+    a.extend(["--out", out]);
+    sim(&a, dir);
+}
 
 /// `inlock-sim eval REC --mode MODE --calibration CAL --json` in `dir`: the (x, y) RMSE, m.
 fn eval_rmse(rec: &str, mode: &str, calibration: &str, dir: &Path) -> (f64, f64) {
@@ -30,21 +48,7 @@ fn eval_rmse(rec: &str, mode: &str, calibration: &str, dir: &Path) -> (f64, f64)
 fn run_calibrate_eval_round_trip() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
-    sim(
-        &[
-            "run",
-            "--scenario",
-            &scen("calibration.toml"),
-            "--seed",
-            "3",
-            "--duration",
-            "90",
-            "--out",
-            "cal.mcap",
-        ],
-        d,
-    );
+    run("calibration", "3", "90", &[], "cal.mcap", d);
     let text = sim(&["calibrate", "cal.mcap", "--out", "cal/fit.toml"], d);
     assert!(text.contains("PD A") && text.contains("PD C"), "{text}");
     let fit = std::fs::read_to_string(d.join("cal/fit.toml")).expect("calibration written");
@@ -63,20 +67,12 @@ fn run_calibrate_eval_round_trip() {
         assert!((0.2..0.4).contains(&k[1]), "k1 = {}", k[1]);
     }
 
-    sim(
-        &[
-            "run",
-            "--scenario",
-            &scen("default.toml"),
-            "--seed",
-            "4",
-            "--duration",
-            "20",
-            "--calibration",
-            "cal/fit.toml",
-            "--out",
-            "eval.mcap",
-        ],
+    run(
+        "default",
+        "4",
+        "20",
+        &["--calibration", "cal/fit.toml"],
+        "eval.mcap",
         d,
     );
     let json = sim(&["eval", "eval.mcap", "--mode", "paper", "--json"], d);
@@ -116,12 +112,12 @@ fn run_calibrate_eval_round_trip() {
 fn eval_paper_and_full_on_the_same_recording() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
+    let calibration = common::scenario_path("calibration").display().to_string();
     sim(
         &[
             "calibrate-both",
             "--scenario",
-            &scen("calibration.toml"),
+            &calibration,
             "--seed",
             "5",
             "--set",
@@ -135,20 +131,7 @@ fn eval_paper_and_full_on_the_same_recording() {
     let cal = inlock_core::calibration::Calibration::from_toml_str(&text, "both.toml")
         .expect("loads back");
     assert!(cal.model.is_some(), "no model table");
-    sim(
-        &[
-            "run",
-            "--scenario",
-            &scen("default.toml"),
-            "--seed",
-            "6",
-            "--duration",
-            "30",
-            "--out",
-            "eval.mcap",
-        ],
-        d,
-    );
+    run("default", "6", "30", &[], "eval.mcap", d);
     let score = |mode: &str| {
         let (x, y) = eval_rmse("eval.mcap", mode, "both.toml", d);
         x.hypot(y)
@@ -178,24 +161,7 @@ fn eval_paper_and_full_on_the_same_recording() {
 fn calibrate_model_from_a_recording() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let scen = |n: &str| repo().join("data/scenarios").join(n).display().to_string();
-    let run = |scenario: &str, seed: &str, secs: &str, out: &str| {
-        sim(
-            &[
-                "run",
-                "--scenario",
-                &scen(scenario),
-                "--seed",
-                seed,
-                "--duration",
-                secs,
-                "--out",
-                out,
-            ],
-            d,
-        )
-    };
-    run("calibration.toml", "3", "90", "cal.mcap");
+    run("calibration", "3", "90", &[], "cal.mcap", d);
     let text = sim(
         &["calibrate", "cal.mcap", "--out", "model.toml", "--model"],
         d,
@@ -216,7 +182,7 @@ fn calibrate_model_from_a_recording() {
             assert!(r > 0.0 && r < 0.01, "PD {j} LED {i}: ln V rms {r}");
         }
     }
-    run("default.toml", "6", "30", "eval.mcap");
+    run("default", "6", "30", &[], "eval.mcap", d);
     let (x, y) = eval_rmse("eval.mcap", "full", "model.toml", d);
     // Full mode reaches ~1 cm with a model calibrated this way (README); 3 cm is paper mode's
     // level, so a model that does not fit the beacon fails here.

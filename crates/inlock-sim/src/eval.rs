@@ -147,6 +147,34 @@ pub fn try_run_estimator(
     Ok(inputs.iter().filter_map(|i| est.push(i)).collect())
 }
 
+/// [`try_run_estimator`] with every optical frame at its own slot end times, as the device and
+/// the host's replay run it (`Estimator::push_optical_stamped`): `slot_ends_us` holds one entry
+/// per optical input, in order (`record::Loaded::slot_ends_us`).
+pub fn try_run_estimator_stamped(
+    cfg: &Config,
+    cal: &Calibration,
+    inputs: &[Input],
+    slot_ends_us: &[[u64; 3]],
+) -> anyhow::Result<Vec<Estimate>> {
+    let mut est = Estimator::try_new(cfg, cal).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut ends = slot_ends_us.iter();
+    let mut out = Vec::new();
+    for i in inputs {
+        match i {
+            Input::Imu(s) => {
+                est.push_imu(s);
+            }
+            Input::Optical(f) => {
+                let Some(e) = ends.next() else {
+                    anyhow::bail!("more optical frames than slot end times");
+                };
+                out.push(est.push_optical_stamped(f, *e));
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Runs the estimator over `inputs` as the firmware does, returning every estimate.
 pub fn run_estimator(cfg: &Config, cal: &Calibration, inputs: &[Input]) -> Vec<Estimate> {
     let mut est = Estimator::new_or_paper(cfg, cal);

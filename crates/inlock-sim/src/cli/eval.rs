@@ -89,9 +89,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 ModeArg::Paper => cfg.mode = Mode::Paper,
                 ModeArg::Full => {
                     cfg.mode = Mode::Full;
-                    // The LEDs' slot times as this recording's frames report them:
-                    // the last frame's (a locked receiver's frames before the lock
-                    // are free-running ones).
+                    // Each frame runs at its own slot times (below); these, the last
+                    // frame's, serve a frame without them (a locked receiver's frames
+                    // before the lock are free-running ones).
                     if let (Some(f), Some(ends)) = (rec.frames.last(), rec.slot_ends_us.last()) {
                         cfg.full.led_time_offset_s =
                             inlock_sim::compare::led_time_offsets(&f.frame, *ends);
@@ -118,13 +118,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
                     path.display()
                 );
             }
-            eval::try_run_estimator(&cfg, &cal, &rec.inputs).with_context(|| {
-                format!(
-                    "{}: estimator (full mode: give a calibration with a model table, \
+            eval::try_run_estimator_stamped(&cfg, &cal, &rec.inputs, &rec.slot_ends_us)
+                .with_context(|| {
+                    format!(
+                        "{}: estimator (full mode: give a calibration with a model table, \
                          e.g. --calibration data/calibration/full-sim.toml)",
-                    path.display()
-                )
-            })?
+                        path.display()
+                    )
+                })?
         };
         let (e, s) = eval::errors(&estimates, &rec.reference, warmup_s);
         all.extend(e);

@@ -87,8 +87,9 @@ pub enum ShapeOrders {
     /// `SPLINE_MAX_INTERVALS`; `(0, 0)` is eq. 1's Gaussian and cosine.
     Fixed(u8, u8),
     /// Chosen on held-out frames: starting from eq. 1, one rung of [`INTERVAL_LADDER`] at a
-    /// time (for the patterns or for the response) while it lowers the held-out cost clearly
-    /// ([`VALIDATION_GAIN`]).
+    /// time (for the patterns or for the response, whichever does better) up to the top; the
+    /// richer model is kept only where it lowers the held-out cost clearly
+    /// ([`VALIDATION_GAIN`]) below the best simpler one.
     Validate,
 }
 
@@ -965,8 +966,11 @@ fn refine(v: &mut [f64; NP], from: usize, to: usize, at: impl Fn(usize) -> usize
 
 /// Chooses the spline intervals on held-out frames: fits eq. 1 on the training frames, then
 /// moves one rung up [`INTERVAL_LADDER`] at a time — for every LED's pattern or for the
-/// response, whichever lowers the held-out cost more — while the gain is clear. Leaves `v` at
-/// the chosen model's training fit (the final fit's starting point).
+/// response, whichever lowers the held-out cost more — to the top of the ladder, and keeps the
+/// simplest model whose held-out cost no richer one beats clearly. Climbing on past a rung
+/// that does not pay matters: a sharp knee in a pattern gains little from 4 intervals and much
+/// from 8, so stopping at the first rung without a gain left its structure in the residuals.
+/// Leaves `v` at the chosen model's training fit (the final fit's starting point).
 fn select_orders(
     v: &mut [f64; NP],
     init: &ModelParams,
@@ -987,8 +991,10 @@ fn select_orders(
         cutoff: o.outlier_sigma,
     };
     let mut best = held_out_cost(v, &base, lay.n, samples, o, &judge_noise);
-    // Rungs of the ladder.
+    // Rungs of the ladder: `rung` and `cur` where the climb is, `kept` and `v` the best so far.
     let mut rung = (0usize, 0usize);
+    let mut kept = rung;
+    let mut cur = *v;
     loop {
         let mut round: Option<(f64, (usize, usize), [f64; NP])> = None;
         for cand in [(rung.0 + 1, rung.1), (rung.0, rung.1 + 1)] {
@@ -996,7 +1002,7 @@ fn select_orders(
                 continue;
             }
             let (np, nr) = (INTERVAL_LADDER[cand.0], INTERVAL_LADDER[cand.1]);
-            let mut trial = *v;
+            let mut trial = cur;
             // The finer spline starts as the coarser one, exactly (knot insertion).
             if cand.0 != rung.0 {
                 for i in 0..MAX_LEDS {
@@ -1020,16 +1026,18 @@ fn select_orders(
                 round = Some((c, cand, trial));
             }
         }
-        match round {
-            Some((c, cand, trial)) if best - c > VALIDATION_GAIN * best + VALIDATION_GAIN_MIN => {
-                best = c;
-                rung = cand;
-                *v = trial;
-            }
-            _ => break,
+        let Some((c, cand, trial)) = round else {
+            break;
+        };
+        if best - c > VALIDATION_GAIN * best + VALIDATION_GAIN_MIN {
+            best = c;
+            kept = cand;
+            *v = trial;
         }
+        rung = cand;
+        cur = trial;
     }
-    let orders = (INTERVAL_LADDER[rung.0], INTERVAL_LADDER[rung.1]);
+    let orders = (INTERVAL_LADDER[kept.0], INTERVAL_LADDER[kept.1]);
     lay.set_orders(orders.0, orders.1);
     Ok(orders)
 }

@@ -12,6 +12,7 @@ use std::io::Write;
 use std::time::Instant;
 
 use criterion::{Criterion, Throughput};
+use inlock_host::clock::ClockModel;
 use inlock_host::recording::{RecordingMeta, RecordingWriter};
 use inlock_host::{Event, FrameReader};
 use inlock_wire::{DeviceMsg, EstimateMsg, Frame, Imu, MAX_FRAME_LEN, Optical, decode, encode};
@@ -119,11 +120,60 @@ fn decode_presplit(d: &Data) -> usize {
 }
 
 fn record(d: &Data, path: &std::path::Path) {
+    record_with(d, path, ClockModel::new())
+}
+
+/// [`record`] with a clock model of the caller's (the batch fit, as before the incremental
+/// hull, for the baseline).
+fn record_with(d: &Data, path: &std::path::Path, clock: ClockModel) {
     let mut w = RecordingWriter::create(path, &RecordingMeta::default()).expect("create");
+    w.set_clock_model(clock);
     for (i, (r, f)) in d.raws.iter().zip(&d.decoded).enumerate() {
         w.write_frame(i as u64 * 1000, r, f).expect("write");
     }
     w.finish().expect("finish");
+}
+
+/// A device's arrivals for the clock model alone: per optical frame three IMU samples 10 ms
+/// apart, the optical frame and its estimate (the estimate's device time is the optical
+/// frame's, after a later IMU sample), arriving 1 ms after the measurement plus an exponential
+/// jitter of mean 0.3 ms (a fixed-seed generator); `true` marks the frames a stamp is asked for.
+fn clock_arrivals() -> Vec<(u64, u64, bool)> {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut jitter_ns = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let u = ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+        (-u.ln() * 300_000.0) as u64
+    };
+    let mut out = Vec::with_capacity(N);
+    let mut k = 0u64;
+    while out.len() < N {
+        let t_us = 1_000_000 + k * 10_000;
+        let arrival = |t_us: u64, j: u64| 1_700_000_000_000_000_000 + t_us * 1_000 + 1_000_000 + j;
+        out.push((t_us, arrival(t_us, jitter_ns()), false));
+        if k % 3 == 2 {
+            let t_opt = t_us - 5_000;
+            out.push((t_opt, arrival(t_us, jitter_ns()), false));
+            out.push((t_opt, arrival(t_us, jitter_ns()) + 200_000, true));
+        }
+        k += 1;
+    }
+    out.truncate(N);
+    out
+}
+
+/// Observes every arrival and stamps the estimates, as the recorder does; returns a checksum.
+fn clock_only(arrivals: &[(u64, u64, bool)], mut m: ClockModel) -> u64 {
+    let mut sum = 0u64;
+    for &(t_us, arrival_ns, stamp) in arrivals {
+        m.observe(t_us, arrival_ns);
+        if stamp {
+            sum = sum.wrapping_add(m.to_host_ns(t_us).unwrap_or(0));
+        }
+    }
+    black_box(sum)
 }
 
 fn raw_file(d: &Data, path: &std::path::Path) {
@@ -188,6 +238,25 @@ fn main() {
     });
     let t_raw = best_of(|| raw_file(&d, &raw_path));
     let t_rec = best_of(|| record(&d, &rec_path));
+    let t_rec_batch = best_of(|| record_with(&d, &rec_path, ClockModel::batch_reference()));
+    let arrivals = clock_arrivals();
+    // The same stamps (to the nanosecond of rounding each: the batch fit's intercept is a
+    // minimum over every arrival, the incremental one's over the hull's vertices).
+    let stamps = arrivals.iter().filter(|a| a.2).count() as u64;
+    let (a, b) = (
+        clock_only(&arrivals, ClockModel::new()),
+        clock_only(&arrivals, ClockModel::batch_reference()),
+    );
+    assert!(
+        a.abs_diff(b) <= stamps,
+        "incremental and batch stamps differ"
+    );
+    let t_clock = best_of(|| {
+        clock_only(&arrivals, ClockModel::new());
+    });
+    let t_clock_batch = best_of(|| {
+        clock_only(&arrivals, ClockModel::batch_reference());
+    });
     let fps = |t: f64| N as f64 / t;
     let bytes = d.stream.len() as f64 / N as f64;
     println!("\nsummary ({N} frames, {bytes:.1} bytes/frame on average, one core, best of 7):");
@@ -209,5 +278,19 @@ fn main() {
         "  record to MCAP             {:>12.0} frames/s  = {:.1}x the raw-file time",
         fps(t_rec),
         t_rec / t_raw
+    );
+    println!(
+        "  record to MCAP, batch clock {:>11.0} frames/s  (the clock fit before it was incremental; {:.2}x the time)",
+        fps(t_rec_batch),
+        t_rec_batch / t_rec
+    );
+    println!(
+        "  clock model alone           {:>11.0} frames/s  (device-like arrivals, a stamp per estimate)",
+        fps(t_clock)
+    );
+    println!(
+        "  clock model alone, batch    {:>11.0} frames/s  ({:.1}x the time)",
+        fps(t_clock_batch),
+        t_clock_batch / t_clock
     );
 }

@@ -13,6 +13,17 @@
 //! time plus only the link's minimum latency, however many frames came late. The spread of the
 //! arrivals above the line is the jitter reported in diagnostics.
 //!
+//! The hull is kept up to date as frames arrive instead of being rebuilt for every stamp: the
+//! window, sorted by device time, is split in two monotone chains (Andrew's algorithm), the
+//! newer part built left to right as frames arrive and the older part right to left, each push
+//! logged so that it can be undone. A frame arriving in order is one push; one that arrives
+//! behind a few later ones (message kinds interleave) undoes and redoes those few; evicting the
+//! window's oldest frame undoes the older chain's last push, and when that chain is empty the
+//! whole window becomes the older chain, once per window length. A stamp merges the two chains'
+//! hulls (a few vertices each). Points are whole microseconds and nanoseconds and orientations
+//! are exact integer products, so the hull is the same whatever the order it was built in:
+//! tests compare it with the batch hull of the sorted window.
+//!
 //! A device restart (device time going backwards) or a gap of device time longer than
 //! [`MAX_STEP_S`] starts the fit afresh.
 
@@ -28,32 +39,157 @@ pub const MIN_SLOPE_SPAN_S: f64 = 2.0;
 /// A step of device time between consecutive frames beyond which the device restarted or the
 /// link was away long enough that the old fit no longer holds, s.
 pub const MAX_STEP_S: f64 = 1.0;
+const MAX_STEP_US: i64 = (MAX_STEP_S * 1e6) as i64;
 
-/// `t − origin` as f64, exact for any difference below 2⁵³ (the u64 counts themselves, ns since
-/// 1970, are not exact as f64).
-fn since(t: u64, origin: u64) -> f64 {
-    (t as i128 - origin as i128) as f64
+/// A frame: device time (µs) and arrival time (ns) since the fit's first frame.
+type Point = (i64, i64);
+
+/// `t − origin` (saturated; a device µs count or a host ns count never gets near it).
+fn since(t: u64, origin: u64) -> i64 {
+    (i128::from(t) - i128::from(origin)).clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
+}
+
+/// Twice the signed area of the triangle `o a p`: for `o.0 < a.0 < p.0` positive exactly when
+/// `a` lies strictly below the segment `o p`. Exact: consecutive frames are at most
+/// [`MAX_STEP_S`] apart, so device differences within a window stay below 2³¹ µs and the
+/// products below 2⁹⁶.
+fn cross(o: Point, a: Point, p: Point) -> i128 {
+    let (ad, ah) = (i128::from(a.0 - o.0), i128::from(a.1) - i128::from(o.1));
+    let (pd, ph) = (i128::from(p.0 - o.0), i128::from(p.1) - i128::from(o.1));
+    ad * ph - ah * pd
+}
+
+/// One step of Andrew's monotone chain for the lower hull: adds `p` to `hull`, whose points
+/// come in increasing device time (`reverse`: decreasing), after dropping the vertices it
+/// shows not to be on the hull (each passed to `dropped`). Of points with the same device time
+/// only the fastest stays. Returns whether `p` is on the hull.
+fn push_lower(
+    hull: &mut Vec<Point>,
+    p: Point,
+    reverse: bool,
+    mut dropped: impl FnMut(Point),
+) -> bool {
+    if let Some(&last) = hull.last()
+        && last.0 == p.0
+    {
+        if p.1 >= last.1 {
+            return false;
+        }
+        hull.pop();
+        dropped(last);
+    }
+    while let [.., o, a] = hull[..] {
+        let c = cross(o, a, p);
+        // Mirrored in device time, the turn's sign flips.
+        if (c > 0 && !reverse) || (c < 0 && reverse) {
+            break;
+        }
+        hull.pop();
+        dropped(a);
+    }
+    hull.push(p);
+    true
+}
+
+/// The lower hull of `sorted` (sorted by device then arrival time), built in one pass: the
+/// reference the incremental hull is tested against.
+#[doc(hidden)]
+pub fn batch_lower_hull(sorted: &[Point], hull: &mut Vec<Point>) {
+    hull.clear();
+    for &p in sorted {
+        push_lower(hull, p, false, |_| {});
+    }
+}
+
+/// A lower monotone chain built one point at a time whose pushes are undone last in, first out.
+#[derive(Debug, Clone, Default)]
+struct Chain {
+    /// Points are pushed in decreasing device time.
+    reverse: bool,
+    hull: Vec<Point>,
+    /// The vertices each push dropped, to be restored when it is undone.
+    dropped: Vec<Point>,
+    /// Per push: how many vertices it dropped, and whether its point went on the hull.
+    log: Vec<(u32, bool)>,
+}
+
+impl Chain {
+    fn new(reverse: bool) -> Self {
+        Chain {
+            reverse,
+            ..Chain::default()
+        }
+    }
+
+    fn clear(&mut self) {
+        self.hull.clear();
+        self.dropped.clear();
+        self.log.clear();
+    }
+
+    fn push(&mut self, p: Point) {
+        let mut n = 0u32;
+        let dropped = &mut self.dropped;
+        let kept = push_lower(&mut self.hull, p, self.reverse, |v| {
+            dropped.push(v);
+            n += 1;
+        });
+        self.log.push((n, kept));
+    }
+
+    fn undo(&mut self) {
+        let Some((n, kept)) = self.log.pop() else {
+            return;
+        };
+        if kept {
+            self.hull.pop();
+        }
+        // Dropped last-on-the-hull first: restored in the reverse order.
+        for _ in 0..n {
+            if let Some(v) = self.dropped.pop() {
+                self.hull.push(v);
+            }
+        }
+    }
+
+    /// The hull's vertices in increasing device time.
+    fn vertices(&self) -> impl Iterator<Item = Point> + '_ {
+        let forward = (!self.reverse).then(|| self.hull.iter().copied());
+        let backward = self.reverse.then(|| self.hull.iter().rev().copied());
+        forward
+            .into_iter()
+            .flatten()
+            .chain(backward.into_iter().flatten())
+    }
 }
 
 /// The online clock model.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ClockModel {
-    /// `(device s, host s)` relative to `origin`, in arrival order.
-    points: VecDeque<(f64, f64)>,
-    /// The window sorted by device time, then its lower hull (kept to reuse their storage).
-    scratch: RefCell<Scratch>,
+    /// The window: the latest frames, sorted by device time, then arrival time.
+    window: VecDeque<Point>,
+    /// Frames the window holds at most ([`WINDOW`]).
+    capacity: usize,
+    /// Sum of the window's device times, µs (exact).
+    sum_d: i128,
+    /// The lower hull of `window[..older_len]`, pushed from the right.
+    older: Chain,
+    older_len: usize,
+    /// The lower hull of `window[older_len..]`, pushed from the left as frames arrive.
+    newer: Chain,
+    /// Fit by sorting the window and rebuilding its hull for every fit, as before the hull was
+    /// incremental (the benchmark's baseline and the tests' reference).
+    batch: bool,
+    /// Device time of the last frame observed, in arrival order.
+    last_d: Option<i64>,
     /// The first sample of the current fit: device µs, host ns.
     origin: Option<(u64, u64)>,
-    /// The fit of the current window, made when first asked for: frames arrive several times
-    /// as often as stamps are needed, and a fit costs a sort and a pass over the window.
+    /// The fit of the current window, made when first asked for (frames arrive several times as
+    /// often as stamps are needed).
     fit: Cell<Option<Fit>>,
+    /// Storage reused by the fits: the merged hull (and the sorted window of a batch fit).
+    scratch: RefCell<(Vec<Point>, Vec<Point>)>,
     resets: u64,
-}
-
-#[derive(Debug, Clone, Default)]
-struct Scratch {
-    sorted: Vec<(f64, f64)>,
-    hull: Vec<(f64, f64)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,7 +197,15 @@ struct Fit {
     /// host = intercept + slope · device (relative seconds), below every arrival in the window.
     intercept: f64,
     slope: f64,
-    jitter_s: f64,
+    /// The batch fit's jitter, computed with it as before; the incremental fit computes it
+    /// when asked.
+    jitter_s: Option<f64>,
+}
+
+impl Default for ClockModel {
+    fn default() -> Self {
+        Self::with_capacity(WINDOW)
+    }
 }
 
 impl ClockModel {
@@ -70,35 +214,136 @@ impl ClockModel {
         Self::default()
     }
 
+    /// An empty model whose window holds `capacity` frames (at least 2).
+    fn with_capacity(capacity: usize) -> Self {
+        ClockModel {
+            window: VecDeque::with_capacity(capacity + 1),
+            capacity: capacity.max(2),
+            sum_d: 0,
+            older: Chain::new(true),
+            older_len: 0,
+            newer: Chain::new(false),
+            batch: false,
+            last_d: None,
+            origin: None,
+            fit: Cell::new(None),
+            scratch: RefCell::default(),
+            resets: 0,
+        }
+    }
+
+    /// The same model fitted by rebuilding the hull from the sorted window for every fit (what
+    /// the model did before its hull was incremental): the same stamps, for benchmarks and
+    /// tests.
+    #[doc(hidden)]
+    pub fn batch_reference() -> Self {
+        ClockModel {
+            batch: true,
+            ..Self::default()
+        }
+    }
+
     /// Adds a frame with device time `device_us` that arrived at host time `arrival_ns`.
     pub fn observe(&mut self, device_us: u64, arrival_ns: u64) {
-        if let Some((d0, _)) = self.origin {
-            let d = since(device_us, d0) * 1e-6;
+        if let (Some((d0, _)), Some(last)) = (self.origin, self.last_d) {
+            let d = since(device_us, d0);
             // Message kinds interleave slightly out of device-time order (an estimate carries
             // its optical frame's time, after later IMU samples): only a jump counts.
-            let jump = self
-                .points
-                .back()
-                .is_some_and(|&(last, _)| d < last - MAX_STEP_S || d > last + MAX_STEP_S);
-            if jump {
-                self.points.clear();
-                self.origin = None;
+            if d < last - MAX_STEP_US || d > last + MAX_STEP_US {
+                self.clear();
                 self.resets += 1;
             }
         }
         let (d0, h0) = *self.origin.get_or_insert((device_us, arrival_ns));
-        let d = since(device_us, d0) * 1e-6;
-        let h = since(arrival_ns, h0) * 1e-9;
-        self.points.push_back((d, h));
-        if self.points.len() > WINDOW {
-            self.points.pop_front();
+        let p = (since(device_us, d0), since(arrival_ns, h0));
+        self.last_d = Some(p.0);
+        self.insert(p);
+        if self.window.len() > self.capacity {
+            self.evict_oldest();
         }
         self.fit.set(None);
     }
 
+    fn clear(&mut self) {
+        self.window.clear();
+        self.sum_d = 0;
+        self.older.clear();
+        self.older_len = 0;
+        self.newer.clear();
+        self.origin = None;
+        self.last_d = None;
+    }
+
+    /// Inserts `p` at its place in the window and in the hulls.
+    fn insert(&mut self, p: Point) {
+        // Frames arrive nearly in order: the place is at or near the end.
+        let mut i = self.window.len();
+        while i > 0 && self.window[i - 1] > p {
+            i -= 1;
+        }
+        self.sum_d += i128::from(p.0);
+        if self.batch {
+            self.window.insert(i, p);
+        } else if i >= self.older_len {
+            // Undo the newer chain's pushes of the frames after `p`, and redo them after it.
+            for _ in i..self.window.len() {
+                self.newer.undo();
+            }
+            self.window.insert(i, p);
+            for k in i..self.window.len() {
+                self.newer.push(self.window[k]);
+            }
+        } else {
+            // Behind the newer part (rare: just after the older chain was rebuilt).
+            self.window.insert(i, p);
+            self.rebuild_older();
+        }
+    }
+
+    /// Drops the window's oldest frame.
+    fn evict_oldest(&mut self) {
+        if !self.batch && self.older_len == 0 {
+            self.rebuild_older();
+        }
+        if let Some(p) = self.window.pop_front() {
+            self.sum_d -= i128::from(p.0);
+            if !self.batch {
+                self.older.undo();
+                self.older_len -= 1;
+            }
+        }
+    }
+
+    /// Makes the whole window the older chain (pushed from its newest frame back).
+    fn rebuild_older(&mut self) {
+        self.newer.clear();
+        self.older.clear();
+        for &p in self.window.iter().rev() {
+            self.older.push(p);
+        }
+        self.older_len = self.window.len();
+    }
+
+    /// The lower hull of the whole window, in increasing device time, into `hull`: the lower
+    /// hull of the two chains' vertices.
+    fn merged_hull(&self, hull: &mut Vec<Point>) {
+        hull.clear();
+        for p in self.older.vertices().chain(self.newer.vertices()) {
+            push_lower(hull, p, false, |_| {});
+        }
+    }
+
+    /// The lower hull of the window (tests).
+    #[cfg(test)]
+    fn hull(&self) -> Vec<Point> {
+        let mut h = Vec::new();
+        self.merged_hull(&mut h);
+        h
+    }
+
     /// The fit of the current window; `None` before the first frame.
     fn fit(&self) -> Option<Fit> {
-        if self.points.is_empty() {
+        if self.window.is_empty() {
             return None;
         }
         if let Some(f) = self.fit.get() {
@@ -110,65 +355,54 @@ impl ClockModel {
     }
 
     fn refit(&self) -> Fit {
-        let n = self.points.len() as f64;
-        let mean_d = self.points.iter().map(|p| p.0).sum::<f64>() / n;
-        let span =
-            self.points.back().map_or(0.0, |p| p.0) - self.points.front().map_or(0.0, |p| p.0);
-        let slope = if span >= MIN_SLOPE_SPAN_S {
-            self.envelope_slope_at(mean_d)
+        let mut scratch = self.scratch.borrow_mut();
+        let (hull, sorted) = &mut *scratch;
+        let n = self.window.len();
+        let sum_d = if self.batch {
+            sorted.clear();
+            sorted.extend(self.window.iter().copied());
+            sorted.sort_unstable();
+            batch_lower_hull(sorted, hull);
+            self.window.iter().map(|p| i128::from(p.0)).sum()
+        } else {
+            self.merged_hull(hull);
+            self.sum_d
+        };
+        let span_us =
+            self.window.back().map_or(0, |p| p.0) - self.window.front().map_or(0, |p| p.0);
+        let slope = if span_us as f64 * 1e-6 >= MIN_SLOPE_SPAN_S {
+            envelope_slope_at_mean(hull, sum_d, n)
         } else {
             1.0
         };
-        // The highest line of this slope below every arrival: through the fastest one.
-        let intercept = self
-            .points
-            .iter()
-            .map(|&(d, h)| h - slope * d)
-            .fold(f64::INFINITY, f64::min);
+        // The highest line of this slope below every arrival: through the fastest one, a
+        // vertex of the hull (the batch fit searches the whole window, as it did).
+        let offset = |&(d, h): &Point| h as f64 * 1e-9 - slope * (d as f64 * 1e-6);
+        let points: &[Point] = if self.batch { sorted } else { hull };
+        let intercept = points.iter().map(offset).fold(f64::INFINITY, f64::min);
+        let mut fit = Fit {
+            intercept,
+            slope,
+            jitter_s: None,
+        };
+        if self.batch {
+            fit.jitter_s = Some(self.jitter_of(&fit));
+        }
+        fit
+    }
+
+    /// RMS of the arrivals above the line of `fit`, s.
+    fn jitter_of(&self, fit: &Fit) -> f64 {
         let var = self
-            .points
+            .window
             .iter()
             .map(|&(d, h)| {
-                let r = h - (intercept + slope * d);
+                let r = h as f64 * 1e-9 - (fit.intercept + fit.slope * (d as f64 * 1e-6));
                 r * r
             })
             .sum::<f64>()
-            / n;
-        Fit {
-            intercept,
-            slope,
-            jitter_s: var.sqrt(),
-        }
-    }
-
-    /// Slope of the window's lower convex hull at device time `d` (inside the window).
-    fn envelope_slope_at(&self, d: f64) -> f64 {
-        let mut scratch = self.scratch.borrow_mut();
-        let Scratch { sorted, hull } = &mut *scratch;
-        // Nearly sorted already (only message kinds interleave), so the sort is about linear.
-        sorted.clear();
-        sorted.extend(self.points.iter().copied());
-        sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-        // Andrew's monotone chain, lower half: drop a vertex that is not below the segment
-        // joining its neighbours.
-        hull.clear();
-        for &p in sorted.iter() {
-            while let [.., o, a] = hull[..] {
-                let cross = (a.0 - o.0) * (p.1 - o.1) - (a.1 - o.1) * (p.0 - o.0);
-                if cross > 0.0 {
-                    break;
-                }
-                hull.pop();
-            }
-            // Of frames with the same device time only the fastest is on the envelope.
-            if hull.last().is_some_and(|l| l.0 == p.0) {
-                continue;
-            }
-            hull.push(p);
-        }
-        hull.windows(2)
-            .find(|e| e[1].0 >= d)
-            .map_or(1.0, |e| (e[1].1 - e[0].1) / (e[1].0 - e[0].0))
+            / self.window.len() as f64;
+        var.sqrt()
     }
 
     /// Host time (ns, the arrivals' clock) of device time `device_us`; `None` before the first
@@ -176,7 +410,7 @@ impl ClockModel {
     pub fn to_host_ns(&self, device_us: u64) -> Option<u64> {
         let (d0, h0) = self.origin?;
         let f = self.fit()?;
-        let d = since(device_us, d0) * 1e-6;
+        let d = since(device_us, d0) as f64 * 1e-6;
         let h_ns = ((f.intercept + f.slope * d) * 1e9).round() as i64;
         Some(h0.saturating_add_signed(h_ns))
     }
@@ -189,18 +423,30 @@ impl ClockModel {
 
     /// RMS of the arrival latency above its minimum over the window, s.
     pub fn jitter_s(&self) -> Option<f64> {
-        self.fit().map(|f| f.jitter_s)
+        self.fit()
+            .map(|f| f.jitter_s.unwrap_or_else(|| self.jitter_of(&f)))
     }
 
     /// Frames in the window.
     pub fn samples(&self) -> usize {
-        self.points.len()
+        self.window.len()
     }
 
     /// How often the fit restarted (device restarts, long gaps).
     pub fn resets(&self) -> u64 {
         self.resets
     }
+}
+
+/// Slope (host s per device s) of the hull's edge at the window's mean device time
+/// `sum_d / n` µs: the first edge ending at or after it (1 for a hull of one vertex).
+fn envelope_slope_at_mean(hull: &[Point], sum_d: i128, n: usize) -> f64 {
+    let n = n as i128;
+    hull.windows(2)
+        .find(|e| i128::from(e[1].0) * n >= sum_d)
+        .map_or(1.0, |e| {
+            (e[1].1 - e[0].1) as f64 / (e[1].0 - e[0].0) as f64 * 1e-3
+        })
 }
 
 #[cfg(test)]
@@ -373,5 +619,168 @@ mod tests {
         assert_eq!(m.resets(), 1);
         assert_eq!(m.samples(), 1);
         assert_eq!(m.to_host_ns(5_000), Some(2_000_000_000));
+    }
+
+    /// Checks that `hull` is the lower convex hull of `points` by its definition, without the
+    /// monotone chain: vertices from the window in increasing device time, every turn strictly
+    /// convex, every point on or above the edge over its device time, and the ends the fastest
+    /// points at the first and last device times.
+    fn assert_is_lower_hull(hull: &[Point], points: &[Point], what: &str) {
+        let mut sorted = points.to_vec();
+        sorted.sort_unstable();
+        let (Some(&first), Some(&last)) = (sorted.first(), sorted.last()) else {
+            assert!(hull.is_empty(), "{what}: hull of nothing");
+            return;
+        };
+        let fastest_at = |d: i64| sorted.iter().copied().find(|p| p.0 == d).unwrap();
+        assert_eq!(
+            hull.first(),
+            Some(&fastest_at(first.0)),
+            "{what}: first vertex"
+        );
+        assert_eq!(
+            hull.last(),
+            Some(&fastest_at(last.0)),
+            "{what}: last vertex"
+        );
+        for v in hull {
+            assert!(sorted.binary_search(v).is_ok(), "{what}: {v:?} not a frame");
+        }
+        for e in hull.windows(2) {
+            assert!(e[0].0 < e[1].0, "{what}: vertices out of order");
+        }
+        for t in hull.windows(3) {
+            assert!(
+                cross(t[0], t[1], t[2]) > 0,
+                "{what}: {t:?} not strictly convex"
+            );
+        }
+        let mut k = 0;
+        for &p in &sorted {
+            while k + 2 < hull.len() && hull[k + 1].0 < p.0 {
+                k += 1;
+            }
+            if hull.len() >= 2 {
+                assert!(
+                    cross(hull[k], hull[k + 1], p) >= 0,
+                    "{what}: {p:?} below the edge {:?}",
+                    &hull[k..k + 2]
+                );
+            }
+        }
+    }
+
+    /// Arrival sequences like a device's and worse: mixed periods, frames of one device time
+    /// (an optical frame and its estimate), estimates behind later IMU samples, exponential
+    /// latencies, stalls whose frames arrive in a burst, stretches without jitter (collinear
+    /// arrivals), arrivals out of host order, and device restarts.
+    fn arrivals(seed: u64, frames: usize) -> Vec<(u64, u64)> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut out = Vec::with_capacity(frames);
+        let (mut device_us, mut host_ns) = (5_000_000u64, 1_700_000_000_000_000_000u64);
+        let mut stall_left = 0u32;
+        let mut quiet_left = 0u32;
+        while out.len() < frames {
+            let step_us = match rng.random_range(0..10) {
+                0 => 0,
+                1..=6 => 10_000,
+                _ => rng.random_range(1..15_000),
+            };
+            device_us += step_us;
+            host_ns += step_us * 1_000 + rng.random_range(0..3);
+            if rng.random_range(0..400) == 0 {
+                stall_left = rng.random_range(5..60);
+            }
+            if rng.random_range(0..300) == 0 {
+                quiet_left = rng.random_range(10..200);
+            }
+            let latency_ns = if quiet_left > 0 {
+                quiet_left -= 1;
+                1_000_000
+            } else {
+                let u: f64 = rng.random::<f64>().max(1e-12);
+                1_000_000 + (-u.ln() * 300_000.0) as u64
+            };
+            let stalled_ns = if stall_left > 0 {
+                stall_left -= 1;
+                u64::from(stall_left) * 10_000_000
+            } else {
+                0
+            };
+            let arrival = host_ns + latency_ns.max(stalled_ns);
+            out.push((device_us, arrival));
+            match rng.random_range(0..40) {
+                // An estimate of an earlier optical frame after this sample.
+                0..=5 => {
+                    let back = rng.random_range(0..25_000).min(device_us);
+                    out.push((device_us - back, arrival + rng.random_range(0..50_000)));
+                }
+                // A frame that arrived before its predecessor.
+                6 => out.push((device_us + 1, arrival - rng.random_range(0..2_000_000))),
+                _ => {}
+            }
+            if out.len() % 2_500 > 2_497 {
+                // The device restarts.
+                device_us = rng.random_range(0..1_000_000);
+            }
+        }
+        out.truncate(frames);
+        out
+    }
+
+    #[test]
+    fn the_incremental_hull_is_the_batch_hull() {
+        for (seed, capacity, frames) in [
+            (1, 3, 3_000),
+            (2, 8, 6_000),
+            (3, 17, 6_000),
+            (4, 64, 6_000),
+            (5, 256, 4_000),
+            (6, WINDOW, 4_000),
+        ] {
+            let mut m = ClockModel::with_capacity(capacity);
+            let mut reference = ClockModel {
+                batch: true,
+                ..ClockModel::with_capacity(capacity)
+            };
+            let (mut batch_hull, mut rebuilt, mut longest) = (Vec::new(), 0, 0);
+            for (k, &(device_us, arrival_ns)) in arrivals(seed, frames).iter().enumerate() {
+                let older_len = m.older_len;
+                m.observe(device_us, arrival_ns);
+                reference.observe(device_us, arrival_ns);
+                rebuilt += usize::from(m.older_len > older_len);
+                let what = format!("seed {seed}, capacity {capacity}, frame {k}");
+                let window: Vec<Point> = m.window.iter().copied().collect();
+                assert!(window.is_sorted(), "{what}: window out of order");
+                assert_eq!(window, reference.window.iter().copied().collect::<Vec<_>>());
+                batch_lower_hull(&window, &mut batch_hull);
+                let hull = m.hull();
+                assert_eq!(hull, batch_hull, "{what}");
+                longest = longest.max(hull.len());
+                if k % 7 == 0 || capacity < 100 {
+                    assert_is_lower_hull(&hull, &window, &what);
+                }
+                // The fits agree: the same edge, so the same slope; the intercept of the batch
+                // fit is the minimum over the whole window, the same vertex's to rounding.
+                assert_eq!(m.drift_ppm(), reference.drift_ppm(), "{what}");
+                let (a, b) = (m.to_host_ns(device_us), reference.to_host_ns(device_us));
+                assert!(
+                    a.unwrap().abs_diff(b.unwrap()) <= 1,
+                    "{what}: {a:?} vs {b:?}"
+                );
+                let (ja, jb) = (m.jitter_s().unwrap(), reference.jitter_s().unwrap());
+                assert!((ja - jb).abs() <= 1e-12 + 1e-9 * jb, "{what}: {ja} vs {jb}");
+            }
+            // The sequences exercise what the incremental hull must get right.
+            assert!(m.resets() > 0 || frames < 5_000, "seed {seed}: no restart");
+            assert!(
+                rebuilt > 0,
+                "seed {seed}: the older chain was never rebuilt"
+            );
+            assert!(
+                longest >= 3,
+                "seed {seed}: hulls of {longest} vertices at most"
+            );
+        }
     }
 }

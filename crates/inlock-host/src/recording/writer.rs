@@ -133,6 +133,13 @@ impl RecordingWriter {
         &self.clock
     }
 
+    /// Replaces the clock model (before the first frame; the throughput benchmark's baseline
+    /// runs [`ClockModel::batch_reference`]).
+    #[doc(hidden)]
+    pub fn set_clock_model(&mut self, clock: ClockModel) {
+        self.clock = clock;
+    }
+
     /// The stamp of a measurement at device time `t_us`: its host time by the clock model (the
     /// device time itself before any frame).
     /// Never earlier than the last stamp given: a clock model refitted on a burst of frames

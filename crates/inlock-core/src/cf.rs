@@ -16,7 +16,7 @@
 
 use crate::config::ComplementaryConfig;
 use crate::ieee;
-use crate::ieee::{Sf32, f32v, sf, sfv};
+use crate::ieee::{f32v, sfv};
 use crate::quat;
 
 mod gain;
@@ -339,18 +339,16 @@ impl ComplementaryFilter {
         // Prediction (eqs. 36–37): p = q + ½ dt q ⊗ (0, ω) = q ⊗ (1, ω dt/2). Its norm is
         // known, |p|² = |q|² (1 + |ω dt/2|²) with |q| = 1, so instead of normalising p here
         // (the final product is normalised anyway) the rotation below divides by it.
-        // Sf32: the same operations in the same order (the same bits), by the inlined integer
-        // forms instead of the soft-float library's calls (this runs three times per frame).
-        let h = Sf32(ieee::half(dt_s));
-        let (wx, wy, wz) = (Sf32(w[0]) * h, Sf32(w[1]) * h, Sf32(w[2]) * h);
-        let [q0, q1, q2, q3] = sfv(self.q);
-        let p = f32v([
+        let h = ieee::half(dt_s);
+        let (wx, wy, wz) = (w[0] * h, w[1] * h, w[2] * h);
+        let [q0, q1, q2, q3] = self.q;
+        let p = [
             q0 - q1 * wx - q2 * wy - q3 * wz,
             q1 + q0 * wx + q2 * wz - q3 * wy,
             q2 + q0 * wy - q1 * wz + q3 * wx,
             q3 + q0 * wz + q1 * wy - q2 * wx,
-        ]);
-        let nu = (sf(1.0) + (wx * wx + wy * wy + wz * wz)).get();
+        ];
+        let nu = 1.0 + (wx * wx + wy * wy + wz * wz);
         if !ieee::finite(nu) {
             return Err(CfError::NonFinite);
         }
@@ -413,6 +411,8 @@ impl ComplementaryFilter {
             [b[0], b[1], b[2]]
         };
         // q = Δq ⊗ p (eq. 42) with Δq_z = 0.
+        // Sf32: the same operations in the same order (the same bits), by the inlined integer
+        // forms instead of the soft-float library's calls (this runs three times per frame).
         let (d, p) = (sfv(d), sfv(p));
         let r = f32v([
             d[0] * p[0] - d[1] * p[1] - d[2] * p[2],

@@ -7,7 +7,7 @@
 //! reading as the digital twin's default scenario.
 
 use crate::ieee;
-use crate::ieee::{fadd, fmul};
+use crate::ieee::{Sf32, sfv};
 
 /// Variance reported for an axis the estimator does not observe, in that axis' unit squared:
 /// large enough that a fusing filter ignores the axis, finite so that every consumer parses it.
@@ -48,9 +48,17 @@ fn tilt_white_var_rad2(kp_per_s: f32) -> f32 {
 /// The heading variance of paper mode's complementary filter, propagated per optical frame.
 ///
 /// Between frames the gyroscope integrates its white noise (`N_g² dt`) and its residual offset
-/// (`(σ_b dt)²`, as if independent per frame); the optical heading correction of gain `β`
-/// blends the filter's heading with a measured one of variance `r`, so `P ← (1-β)² P + β² r`
-/// (`β = 1`, the first heading, sets `P = r`).
+/// (`(σ_b dt)²`, as if independent per frame). The optical heading's error `ε` (variance `r`) is
+/// taken as persistent over the filter's memory: it comes from the amplitudes' common drift, the
+/// calibration's model error across the floor and the floor's tilt, which change over seconds,
+/// while the optical gain averages over a fraction of a second, so the blend does not average it
+/// down. With the filter's heading error `e` and its covariance `C` with `ε`, the correction
+/// `e ← (1-β) e + β ε` of gain `β` gives `P ← (1-β)² P + 2β(1-β) C + β² r` and
+/// `C ← (1-β) C + β r`; the first heading (`β = 1`) sets `P = C = r`. The variance therefore sits
+/// at `r` plus the gyroscope's share while fixes arrive, grows with the gyroscope's integration
+/// while none does, and falls back towards `r` when they resume. (An optical error independent
+/// from frame to frame would settle at `β r / (2-β)`, far below the twin's actual heading error:
+/// `cargo test -p inlock-host --test paper_heading_variance -- --nocapture` prints both.)
 ///
 /// The frame period and the gain repeat from frame to frame, so their products are kept with the
 /// bits they were computed for (the same values, evaluated in the same order: a soft-float
@@ -60,15 +68,17 @@ fn tilt_white_var_rad2(kp_per_s: f32) -> f32 {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeadingVariance {
     var_rad2: f32,
+    /// Covariance of the filter's heading error with the optical heading's, rad².
+    cov_rad2: f32,
     /// `dt` bits → (`N_g² dt`, `(σ_b dt)²`).
     gyro: (u32, f32, f32),
-    /// (`gain` bits, `r` bits) → (`(1-gain)²`, `gain² r`).
-    blend: (u32, u32, f32, f32),
+    /// (`gain` bits, `r` bits) → `(1-gain)`, `(1-gain)²`, `2 gain (1-gain)`, `gain r`, `gain² r`.
+    blend: (u32, u32, [f32; 5]),
     /// The variance before this frame's prediction (NaN when no prediction ran since the last
     /// correction).
     before: f32,
     /// The last full frame (prediction, correction) with the cached inputs left the variance
-    /// unchanged.
+    /// and the covariance unchanged.
     settled: bool,
     /// A prediction with the cached period was deferred while settled (see [`Self::predict`]).
     pending: bool,
@@ -78,9 +88,10 @@ impl Default for HeadingVariance {
     fn default() -> Self {
         HeadingVariance {
             var_rad2: UNOBSERVED_VAR,
+            cov_rad2: 0.0,
             // Zero period: no growth. NaN gain bits: never a real gain, so the first use fills it.
             gyro: (0, 0.0, 0.0),
-            blend: (u32::MAX, 0, 0.0, 0.0),
+            blend: (u32::MAX, 0, [0.0; 5]),
             before: f32::NAN,
             settled: false,
             pending: false,
@@ -99,8 +110,12 @@ impl HeadingVariance {
     }
 
     /// The variance after the cached period's growth.
+    // One copy, its sums the outlined Sf32 ones: inlined into each caller, the integer
+    // additions cost more flash than the Teensy image can spare (`cargo xtask mcu-bench`
+    // prints its size).
+    #[inline(never)]
     fn grown(&self) -> f32 {
-        let v = fadd(fadd(self.var_rad2, self.gyro.1), self.gyro.2);
+        let v = (Sf32(self.var_rad2) + Sf32(self.gyro.1) + Sf32(self.gyro.2)).get();
         if ieee::gt(v, UNOBSERVED_VAR) {
             UNOBSERVED_VAR
         } else {
@@ -153,20 +168,33 @@ impl HeadingVariance {
         self.catch_up();
         if !ieee::gt(1.0, gain) || ieee::ge(self.var_rad2, UNOBSERVED_VAR) {
             self.var_rad2 = meas_var_rad2;
+            self.cov_rad2 = meas_var_rad2;
             self.settled = false;
             self.before = f32::NAN;
             return;
         }
         if (self.blend.0, self.blend.1) != key {
             let keep = 1.0 - gain;
-            self.blend = (key.0, key.1, keep * keep, gain * gain * meas_var_rad2);
+            let consts = [
+                keep,
+                keep * keep,
+                2.0 * gain * keep,
+                gain * meas_var_rad2,
+                gain * gain * meas_var_rad2,
+            ];
+            self.blend = (key.0, key.1, consts);
             self.settled = false;
         }
-        let v = fadd(fmul(self.blend.2, self.var_rad2), self.blend.3);
+        let [keep, keep2, cross, gain_r, gain2_r] = sfv(self.blend.2);
+        let (var, cov) = (Sf32(self.var_rad2), Sf32(self.cov_rad2));
+        let v = (keep2 * var + cross * cov + gain2_r).get();
+        let c = (keep * cov + gain_r).get();
         // A fixed point only if this frame's prediction ran from `before` with these inputs.
-        self.settled = v.to_bits() == self.before.to_bits();
+        self.settled =
+            v.to_bits() == self.before.to_bits() && c.to_bits() == self.cov_rad2.to_bits();
         self.before = f32::NAN;
         self.var_rad2 = v;
+        self.cov_rad2 = c;
     }
 }
 
@@ -174,9 +202,10 @@ impl HeadingVariance {
 mod tests {
     use super::*;
 
-    /// The recursion written plainly, every product computed every frame.
-    fn reference(var: f32, dt: Option<f32>, blend: Option<(f32, f32)>) -> f32 {
-        let mut v = var;
+    /// The recursion written plainly, every product computed every frame: (variance,
+    /// covariance with the optical error).
+    fn reference((var, cov): (f32, f32), dt: Option<f32>, blend: Option<(f32, f32)>) -> (f32, f32) {
+        let (mut v, mut c) = (var, cov);
         if let Some(dt) = dt
             && v < UNOBSERVED_VAR
         {
@@ -186,13 +215,14 @@ mod tests {
         }
         if let Some((gain, r)) = blend {
             if !(gain < 1.0) || v >= UNOBSERVED_VAR {
-                v = r;
+                (v, c) = (r, r);
             } else {
                 let keep = 1.0 - gain;
-                v = keep * keep * v + gain * gain * r;
+                v = keep * keep * v + 2.0 * gain * keep * c + gain * gain * r;
+                c = keep * c + gain * r;
             }
         }
-        v
+        (v, c)
     }
 
     #[test]
@@ -201,7 +231,7 @@ mod tests {
         // gain, frames without a correction and without a prediction, and restarts at gain 1.
         let mut rng = crate::testing::XorShift(0x9e37_79b9_7f4a_7c15);
         let mut hv = HeadingVariance::default();
-        let mut plain = UNOBSERVED_VAR;
+        let mut plain = (UNOBSERVED_VAR, 0.0);
         let mut settled_frames = 0;
         for k in 0..20_000 {
             let phase = (k / 500) % 4;
@@ -224,7 +254,8 @@ mod tests {
             }
             plain = reference(plain, dt, blend);
             settled_frames += usize::from(hv.settled);
-            assert_eq!(hv.get().to_bits(), plain.to_bits(), "frame {k}");
+            assert_eq!(hv.get().to_bits(), plain.0.to_bits(), "frame {k}");
+            assert_eq!(hv.cov_rad2.to_bits(), plain.1.to_bits(), "frame {k}");
         }
         // The fast path must be exercised: most frames of the constant phases settle.
         assert!(
@@ -268,17 +299,23 @@ mod tests {
             h.predict(dt);
             h.correct(beta, r);
         }
-        let q = GYRO_NOISE_DENSITY * GYRO_NOISE_DENSITY * dt + (GYRO_BIAS_STD * dt).powi(2);
+        // With C = r at its fixed point, P = (1-β)² (P + q) + 2β(1-β) r + β² r gives
+        // P = r + (1-β)² q / (1 - (1-β)²): the persistent optical error plus the gyroscope's
+        // share, which blending more headings with the same error does not remove.
+        let (beta, r, dt) = (f64::from(beta), f64::from(r), f64::from(dt));
+        let q =
+            f64::from(GYRO_NOISE_DENSITY).powi(2) * dt + (f64::from(GYRO_BIAS_STD) * dt).powi(2);
         let k = (1.0 - beta) * (1.0 - beta);
-        let fixed = (k * q + beta * beta * r) / (1.0 - k);
+        let gyro_share = k * q / (1.0 - k);
+        let fixed = r + gyro_share;
+        // f32 rounding of two recursions contracting by (1-β)² and (1-β) per frame: a few ulps
+        // of r over 1 - (1-β), far below the gyroscope's share.
+        let got = f64::from(h.get());
         assert!(
-            (h.get() - fixed).abs() <= 1e-4 * fixed,
-            "{} vs {fixed}",
-            h.get()
+            (got - fixed).abs() <= 64.0 * r * f64::from(f32::EPSILON),
+            "{got} vs {fixed}"
         );
-        assert!(
-            h.get() < r,
-            "blending independent headings shrinks the variance"
-        );
+        assert!(got - r > 0.9 * gyro_share, "the gyroscope's share is there");
+        assert!((f64::from(h.cov_rad2) - r).abs() <= 16.0 * r * f64::from(f32::EPSILON));
     }
 }

@@ -4,7 +4,8 @@
 //!
 //! Data flow per optical frame: measurements (§4) → optical heading correction of the
 //! complementary filter (eqs. 43–48, applied at the frame's arrival to the filter propagated to
-//! the latest IMU sample; the first frame sets the yaw outright) → EKF prediction to the frame
+//! the latest IMU sample; the first frame sets the yaw outright; the heading's reported variance
+//! follows it by `error_model::HeadingVariance`) → EKF prediction to the frame
 //! time with the filter's yaw (eq. 52) → six scalar updates. Before the EKF exists it is
 //! initialised from the closed-form solvers (§5).
 
@@ -12,7 +13,7 @@ use crate::calibration::Calibration;
 use crate::cf::{ComplementaryFilter, OpticalGeometry};
 use crate::config::{CfGain, Config, Jacobian};
 use crate::ekf::{Ekf, Observation, ScalarUpdate};
-use crate::error_model;
+use crate::error_model::{self, HeadingVariance};
 use crate::ieee;
 use crate::measurement::{self, Measurements};
 use crate::quat;
@@ -40,6 +41,10 @@ pub struct PaperEstimator {
     max_imu_dt_us: u64,
     cf: ComplementaryFilter,
     yaw_initialised: bool,
+    /// The heading's variance by the filter's error model (reported only): grown over each
+    /// frame period, blended at each optical heading. Once it settles (a constant frame period
+    /// and gain) a frame costs it a few integer compares.
+    heading_var: HeadingVariance,
     ekf: Option<Ekf>,
     last_imu_t_us: Option<u64>,
     last_optical_t_us: Option<u64>,
@@ -108,6 +113,7 @@ impl PaperEstimator {
             max_imu_dt_us: ((cfg.gates.max_imu_dt_s * 1e6) as u64).min(u32::MAX as u64),
             cf: ComplementaryFilter::new(cfg.cf),
             yaw_initialised: false,
+            heading_var: HeadingVariance::default(),
             ekf: None,
             last_imu_t_us: None,
             last_optical_t_us: None,
@@ -239,7 +245,7 @@ impl PaperEstimator {
         {
             Ok(_) => {
                 self.last_heading_t_us = Some(t_us);
-
+                self.heading_var.correct(gain, self.cfg.heading_var_rad2);
                 if !self.cf.is_initialised() {
                     // No IMU yet: the filter holds the optical yaw of a level receiver.
                     self.cf.set_quaternion(self.cf.quaternion());
@@ -299,6 +305,9 @@ impl PaperEstimator {
             None => None,
         };
         self.last_optical_t_us = Some(f.t_us);
+        if let Some(dt) = dt {
+            self.heading_var.predict(dt);
+        }
 
         let m = measurement::measure(f, &self.cal, &self.cfg.gates);
         health.insert(m.health);
@@ -488,7 +497,7 @@ impl PaperEstimator {
             velocity_body_m_s: [0.0; 2],
             q_wxyz: self.cf.quaternion(),
             position_cov_m2: [0.0; 9],
-            yaw_var_rad2: self.cfg.heading_var_rad2,
+            yaw_var_rad2: self.heading_var.get(),
             yaw_xy_cov_m_rad: [0.0; 2],
             tilt_var_rad2: if self.last_imu_t_us.is_some() {
                 self.nominal_tilt_var_rad2

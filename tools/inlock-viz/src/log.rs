@@ -167,23 +167,23 @@ pub fn scalar_series(led_count: usize) -> Vec<(String, String, [u8; 3])> {
     s
 }
 
-/// Health flags drawn as events: (bit, name); the plot value is the row number.
-pub const HEALTH_EVENTS: &[(Health, &str)] = &[
-    (Health::COASTING, "coasting"),
-    (Health::REJECT_NON_FINITE, "reject_non_finite"),
-    (Health::REJECT_NON_POSITIVE, "reject_non_positive"),
-    (Health::REJECT_SATURATED, "reject_saturated"),
-    (Health::REJECT_GATE, "reject_gate"),
-    (Health::REJECT_DEGENERATE, "reject_degenerate"),
-    (Health::TIME_BACKWARDS, "time_backwards"),
-    (Health::TIME_GAP, "time_gap"),
-    (Health::IMU_REJECTED, "imu_rejected"),
-    (Health::NO_IMU, "no_imu"),
-    (Health::DEVICE_ADC_SATURATED, "device_adc_saturated"),
-    (Health::DEVICE_IMU_MISSING, "device_imu_missing"),
-    (Health::DEVICE_I2C_ERROR, "device_i2c_error"),
-    (Health::DEVICE_OVERRUN, "device_overrun"),
-];
+/// Health flags drawn as events: (bit, name), every named bit of
+/// [`inlock_host::health::NAMES`] (the names `inlock info` and the bridge print) but
+/// `INITIALISED`, a state the text log spells out; the plot value is the row number.
+pub const HEALTH_EVENTS: &[(Health, &str)] = {
+    let names = &inlock_host::health::NAMES;
+    assert!(names[0].0.0 == Health::INITIALISED.0);
+    names.split_at(1).1
+};
+
+/// Flags that report a good state, not a problem: a frame with only these is no warning.
+const GOOD_STATES: u32 = Health::INITIALISED.0 | Health::DEVICE_SLOT_LOCKED.0;
+
+/// The entity path of flag `k`'s event series: its name in lower case, spaces as `_`.
+pub fn health_event_path(k: usize) -> String {
+    let name = HEALTH_EVENTS[k].1.to_lowercase().replace(' ', "_");
+    format!("{}/{name}", paths::SERIES_HEALTH)
+}
 
 /// Names of the set flags of `h`, comma-separated ("ok" when none of the event flags is set).
 pub fn health_text(h: Health) -> String {
@@ -383,7 +383,7 @@ pub fn log_static(
     for (k, (_, name)) in HEALTH_EVENTS.iter().enumerate() {
         let hue = (k as f32 / HEALTH_EVENTS.len() as f32 * 360.0) as u16;
         rec.log_static(
-            format!("{}/{name}", paths::SERIES_HEALTH),
+            health_event_path(k),
             &SeriesPoints::new()
                 .with_names([*name])
                 .with_colors([hue_colour(hue)])
@@ -647,8 +647,7 @@ pub fn derive(
             }
         }
         if state.prev_health != Some(h) {
-            let warn = HEALTH_EVENTS.iter().any(|(fl, _)| h.contains(*fl))
-                || !h.contains(Health::INITIALISED);
+            let warn = h.0 & !GOOD_STATES != 0 || !h.contains(Health::INITIALISED);
             d.transition = Some((health_text(h), warn));
             state.prev_health = Some(h);
         }
@@ -872,7 +871,7 @@ pub fn log_columns(
                 continue;
             }
             rec.send_columns(
-                format!("{}/{}", paths::SERIES_HEALTH, HEALTH_EVENTS[k].1),
+                health_event_path(k),
                 [time_col(&col.t)],
                 Scalars::new(col.rows.iter().copied()).columns_of_unit_batches()?,
             )?;
@@ -984,10 +983,7 @@ impl RowLogger {
             rec.log(self.series[i].0.as_str(), &Scalars::single(v))?;
         }
         for k in d.events {
-            rec.log(
-                format!("{}/{}", paths::SERIES_HEALTH, HEALTH_EVENTS[k].1),
-                &Scalars::single((k + 1) as f64),
-            )?;
+            rec.log(health_event_path(k), &Scalars::single((k + 1) as f64))?;
         }
         if let Some((text, warn)) = d.transition {
             rec.log(

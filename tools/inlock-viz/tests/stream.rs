@@ -147,7 +147,13 @@ fn synthetic_replay_entities_and_counts() {
     assert_eq!(coasting, 20);
     // Health transitions: start (ok), occlusion on/off twice.
     assert_eq!(temporal(&c, paths::EVENTS), 5);
-    assert_eq!(HEALTH_EVENTS.len(), 14);
+    // Every named flag but the INITIALISED state, the slot lock included.
+    assert_eq!(HEALTH_EVENTS.len(), inlock_host::health::NAMES.len() - 1);
+    assert!(
+        HEALTH_EVENTS
+            .iter()
+            .any(|(f, _)| *f == inlock_core::Health::DEVICE_SLOT_LOCKED)
+    );
 
     let no_rays = columnar(&scene, &frames, LogOptions { rays: false }).0;
     assert_eq!(temporal(&no_rays, paths::RAYS), 0);

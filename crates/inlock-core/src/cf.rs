@@ -16,6 +16,7 @@
 
 use crate::config::ComplementaryConfig;
 use crate::ieee;
+use crate::ieee::{f32v, sfv};
 use crate::quat;
 
 mod gain;
@@ -410,12 +411,15 @@ impl ComplementaryFilter {
             [b[0], b[1], b[2]]
         };
         // q = Δq ⊗ p (eq. 42) with Δq_z = 0.
-        let r = [
+        // Sf32: the same operations in the same order (the same bits), by the inlined integer
+        // forms instead of the soft-float library's calls (this runs three times per frame).
+        let (d, p) = (sfv(d), sfv(p));
+        let r = f32v([
             d[0] * p[0] - d[1] * p[1] - d[2] * p[2],
             d[0] * p[1] + d[1] * p[0] + d[2] * p[3],
             d[0] * p[2] - d[1] * p[3] + d[2] * p[0],
             d[0] * p[3] + d[1] * p[2] - d[2] * p[1],
-        ];
+        ]);
         if let Some(r) = quat::normalize(r) {
             self.q = r;
         }

@@ -1179,7 +1179,49 @@ fn relearn_pd_offsets(
 }
 
 /// Fits the physical model to calibration samples, starting from `init` (the nominal geometry).
+///
+/// With [`ShapeOrders::Validate`], when the validated orders leave structure versus angle in
+/// the residuals (the verdict's [`VerdictReason::StructureVersusAngle`](super::verdict::VerdictReason)),
+/// the richer pattern orders of [`INTERVAL_LADDER`] are fitted afresh in turn and the first the
+/// verdict passes is kept: a held-out cost summed over all angles can miss a knee that a few
+/// degrees' bin shows. The richer fit is judged on its own data like any other; with at most
+/// `SPLINE_MAX_COEFFS` coefficients per LED against thousands of samples, what it absorbs of
+/// the noise is far below the verdict's limits.
 pub fn fit_model(
+    samples: &[ModelSample],
+    init: &ModelParams,
+    o: &FitOptions,
+) -> Result<ModelCalibration, ModelFitError> {
+    let cal = fit_model_at(samples, init, o)?;
+    let structured = cal
+        .verdict
+        .is_some_and(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle);
+    if o.shape_orders != ShapeOrders::Validate || !structured {
+        return Ok(cal);
+    }
+    let Some(v) = cal.verdict else {
+        return Ok(cal);
+    };
+    let response = v.response_intervals;
+    for &np in INTERVAL_LADDER
+        .iter()
+        .filter(|&&k| k > usize::from(v.pattern_intervals))
+    {
+        let richer = FitOptions {
+            shape_orders: ShapeOrders::Fixed(np as u8, response),
+            ..*o
+        };
+        if let Ok(alt) = fit_model_at(samples, init, &richer)
+            && alt.verdict.is_some_and(|v| v.adequate)
+        {
+            return Ok(alt);
+        }
+    }
+    Ok(cal)
+}
+
+/// [`fit_model`] at the orders `o` gives or validates, without the richer retries.
+fn fit_model_at(
     samples: &[ModelSample],
     init: &ModelParams,
     o: &FitOptions,

@@ -54,6 +54,23 @@ struct Enumerated {
     strings: Vec<String>,
 }
 
+/// A usbmon `S` line's words and its setup fields (`S Cx:bus:dev:ep s bmRequestType bRequest
+/// wValue wIndex wLength len [< | = data]`); a wLength of `TOTAL` stands for the configuration's
+/// wTotalLength, `total`, read just before.
+fn usbmon_setup(line: &str, total: u16) -> (Vec<&str>, u8, u8, u16, u16, u16) {
+    let f: Vec<&str> = line.split_whitespace().collect();
+    let rt = u8::from_str_radix(f[3], 16).unwrap();
+    let req = u8::from_str_radix(f[4], 16).unwrap();
+    let value = u16::from_str_radix(f[5], 16).unwrap();
+    let index = u16::from_str_radix(f[6], 16).unwrap();
+    let length = if f[7] == "TOTAL" {
+        total
+    } else {
+        u16::from_str_radix(f[7], 16).unwrap()
+    };
+    (f, rt, req, value, index, length)
+}
+
 fn hex_bytes(s: &str) -> Vec<u8> {
     let s: String = s.chars().filter(|c| !c.is_whitespace()).collect();
     (0..s.len())
@@ -78,17 +95,11 @@ fn enumerate(rig: &mut Rig) -> Enumerated {
                 rig.addr = ADDRESS;
             }
             _ => {
-                let f: Vec<&str> = line.split_whitespace().collect();
-                // S Cx:bus:dev:ep s bmRequestType bRequest wValue wIndex wLength len [< | = data]
-                let rt = u8::from_str_radix(f[3], 16).unwrap();
-                let req = u8::from_str_radix(f[4], 16).unwrap();
-                let value = u16::from_str_radix(f[5], 16).unwrap();
-                let index = u16::from_str_radix(f[6], 16).unwrap();
-                let length = if f[7] == "TOTAL" {
-                    u16::from_le_bytes([config_head[2], config_head[3]])
-                } else {
-                    u16::from_str_radix(f[7], 16).unwrap()
+                let total = match config_head.get(2..4) {
+                    Some(t) => u16::from_le_bytes([t[0], t[1]]),
+                    None => 0,
                 };
+                let (f, rt, req, value, index, length) = usbmon_setup(line, total);
                 let s = setup(rt, req, value, index, length);
                 if rt & 0x80 != 0 {
                     let answer = rig
@@ -216,16 +227,7 @@ fn a_real_cdc_acm_enumeration_replays_with_the_same_outcomes() {
             rig.bus_reset();
             continue;
         }
-        let f: Vec<&str> = line.split_whitespace().collect();
-        let rt = u8::from_str_radix(f[3], 16).unwrap();
-        let req = u8::from_str_radix(f[4], 16).unwrap();
-        let value = u16::from_str_radix(f[5], 16).unwrap();
-        let index = u16::from_str_radix(f[6], 16).unwrap();
-        let length = if f[7] == "TOTAL" {
-            total
-        } else {
-            u16::from_str_radix(f[7], 16).unwrap()
-        };
+        let (f, rt, req, value, index, length) = usbmon_setup(line, total);
         let s = setup(rt, req, value, index, length);
         let outcome = if rt & 0x80 != 0 {
             rig.control_in(s).map(|answer| match (value >> 8, length) {

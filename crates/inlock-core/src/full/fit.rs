@@ -1195,11 +1195,8 @@ pub fn fit_model(
     let cal = fit_model_at(samples, init, o)?;
     let structured = cal
         .verdict
-        .is_some_and(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle);
-    if o.shape_orders != ShapeOrders::Validate || !structured {
-        return Ok(cal);
-    }
-    let Some(v) = cal.verdict else {
+        .filter(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle);
+    let (ShapeOrders::Validate, Some(v)) = (o.shape_orders, structured) else {
         return Ok(cal);
     };
     let response = v.response_intervals;

@@ -170,19 +170,18 @@ pub struct LockMail<'a> {
 /// One sample through the device's split path at once, as a replay of recorded samples runs
 /// it: the interrupt's part (the waiting correction, the fold, a due frame handed out), then the
 /// main loop's frame-end step. On the device the main loop runs a few milliseconds later, which
-/// changes nothing: a correction is a phase offset, valid whenever it is applied.
+/// changes nothing: a correction is a phase offset, valid whenever it is applied. Also says
+/// whether a due frame could not be handed out (the previous one not yet taken).
 pub fn replay_sample<const N: usize>(
     sampler: &mut LockSampler<N>,
     ctl: &mut LockLoop,
     mail: &mut LockMail<'_>,
     raw: &[u16; N],
     now_us: u64,
-) -> LockSample<N> {
+) -> (LockSample<N>, bool) {
     take_correction(sampler, mail.corrections_rx);
     let o = sampler.on_sample(raw, now_us);
-    if o.frame_due {
-        sampler.export(mail.frames_tx);
-    }
+    let skipped = o.frame_due && !sampler.export(mail.frames_tx);
     run_lock_step(ctl, mail.frames_rx, mail.corrections_tx);
-    o
+    (o, skipped)
 }

@@ -276,7 +276,7 @@ fn replay(
                 corrections_tx: &mut *corr.0,
                 corrections_rx: &mut *corr.1,
             };
-            let o = replay_sample(&mut sampler, &mut ctl, &mut mail, &raw, now_us);
+            let (o, _) = replay_sample(&mut sampler, &mut ctl, &mut mail, &raw, now_us);
             if let Some(s) = &o.settled {
                 digest.push(s);
             }

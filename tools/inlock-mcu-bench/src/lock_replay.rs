@@ -114,7 +114,7 @@ pub fn host_replay(blocks: &[AdcSamples], leds: u8) -> Result<Replayed> {
     let mut digest = SettledDigest::new();
     for (k, raw) in s.iter().enumerate() {
         let now_us = t0_us + k as u64 * u64::from(period_us);
-        let o = replay_sample(&mut sampler, &mut ctl, &mut mail, raw, now_us);
+        let (o, _) = replay_sample(&mut sampler, &mut ctl, &mut mail, raw, now_us);
         if let Some(slot) = &o.settled {
             digest.push(slot);
         }

@@ -18,7 +18,7 @@ use inlock_fw_logic::beacon::{BEACON_LEDS, SLOT_US, SlotSequence};
 use inlock_fw_logic::envelope::{SlotEnvelope, SlotResult};
 use inlock_fw_logic::handoff::{Handoff, Receiver, Sender};
 use inlock_fw_logic::lock_sampler::{
-    LockSampler, LockStatus, MIN_CONTRAST_V, run_lock_step, take_correction,
+    LockMail, LockSampler, LockStatus, MIN_CONTRAST_V, replay_sample,
 };
 use inlock_fw_logic::pins::{ANALOG, ANALOG_CHANNELS, ANALOG_THREE_LEDS, THREE_LED_CHANNELS};
 use inlock_fw_logic::settled::SettledSlot;
@@ -159,18 +159,17 @@ impl LockedReceiver {
         let raw: [u16; CHANNELS] =
             core::array::from_fn(|i| s.raw[ANALOG_THREE_LEDS[i].pd][ANALOG_THREE_LEDS[i].led]);
         let now_us = (s.t_s * 1e6).round() as u64;
-        // The interrupt: the waiting correction, the fold, a due frame handed out.
-        take_correction(&mut self.sampler, &mut self.mail.corr_rx);
-        let out = self.sampler.on_sample(&raw, now_us);
-        if out.frame_due && !self.sampler.export(&mut self.mail.frames_tx) {
-            self.frames_skipped += 1;
-        }
-        // The main loop: the frame-end step on a handed-out frame.
-        run_lock_step(
-            &mut self.ctl,
-            &mut self.mail.frames_rx,
-            &mut self.mail.corr_tx,
-        );
+        // The interrupt (the waiting correction, the fold, a due frame handed out), then the
+        // main loop's frame-end step on a handed-out frame.
+        let mut mail = LockMail {
+            frames_tx: &mut self.mail.frames_tx,
+            frames_rx: &mut self.mail.frames_rx,
+            corrections_tx: &mut self.mail.corr_tx,
+            corrections_rx: &mut self.mail.corr_rx,
+        };
+        let (out, skipped) =
+            replay_sample(&mut self.sampler, &mut self.ctl, &mut mail, &raw, now_us);
+        self.frames_skipped += u32::from(skipped);
 
         let old: [u16; ANALOG_CHANNELS] =
             core::array::from_fn(|i| s.raw[ANALOG[i].pd][ANALOG[i].led]);

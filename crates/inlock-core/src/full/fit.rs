@@ -1193,28 +1193,41 @@ pub fn fit_model(
     o: &FitOptions,
 ) -> Result<ModelCalibration, ModelFitError> {
     let cal = fit_model_at(samples, init, o)?;
-    let structured = cal
-        .verdict
-        .filter(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle);
-    let (ShapeOrders::Validate, Some(v)) = (o.shape_orders, structured) else {
+    if !matches!(o.shape_orders, ShapeOrders::Validate) {
         return Ok(cal);
+    }
+    Ok(retry_richer_patterns(
+        cal,
+        |c| c.verdict,
+        |pattern, response| {
+            let richer = FitOptions {
+                shape_orders: ShapeOrders::Fixed(pattern, response),
+                ..*o
+            };
+            fit_model_at(samples, init, &richer).ok()
+        },
+    ))
+}
+
+/// [`fit_model`]'s retry: when `first`'s verdict finds structure versus angle, `fit_at` fits
+/// each richer pattern order of [`INTERVAL_LADDER`] (the response order kept) and the first
+/// fit the verdict passes replaces `first`; otherwise `first` stands.
+fn retry_richer_patterns<C>(
+    first: C,
+    verdict_of: impl Fn(&C) -> Option<ModelVerdict>,
+    mut fit_at: impl FnMut(u8, u8) -> Option<C>,
+) -> C {
+    let Some(v) = verdict_of(&first)
+        .filter(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle)
+    else {
+        return first;
     };
-    let response = v.response_intervals;
-    for &np in INTERVAL_LADDER
+    INTERVAL_LADDER
         .iter()
         .filter(|&&k| k > usize::from(v.pattern_intervals))
-    {
-        let richer = FitOptions {
-            shape_orders: ShapeOrders::Fixed(np as u8, response),
-            ..*o
-        };
-        if let Ok(alt) = fit_model_at(samples, init, &richer)
-            && alt.verdict.is_some_and(|v| v.adequate)
-        {
-            return Ok(alt);
-        }
-    }
-    Ok(cal)
+        .filter_map(|&k| fit_at(k as u8, v.response_intervals))
+        .find(|alt| verdict_of(alt).is_some_and(|v| v.adequate))
+        .unwrap_or(first)
 }
 
 /// [`fit_model`] at the orders `o` gives or validates, without the richer retries.
@@ -1357,4 +1370,76 @@ fn fit_model_at(
         (pattern, response),
     ));
     Ok(cal)
+}
+
+#[cfg(test)]
+mod retry_tests {
+    use super::super::verdict::{AngleBin, NoiseSource, VerdictReason};
+    use super::*;
+    use std::vec::Vec;
+
+    /// A fit at `pattern` intervals, judged by `reason`.
+    fn fit(pattern: u8, response: u8, reason: VerdictReason) -> ModelVerdict {
+        ModelVerdict {
+            adequate: reason == VerdictReason::Fits,
+            reason,
+            noise_source: NoiseSource::StaticDwells,
+            noise_pairs: 1000,
+            measured_noise_rel: 0.01,
+            measured_noise_abs_v: 0.002,
+            residual_to_noise: 1.1,
+            worst_bin: AngleBin::default(),
+            bins: 12,
+            pattern_intervals: pattern,
+            response_intervals: response,
+        }
+    }
+
+    /// Runs the retry from `first` in a world where the pattern orders in `adequate_from` and up
+    /// fit; returns the kept fit's pattern order and the orders tried.
+    fn retry(first: ModelVerdict, adequate_from: u8) -> (u8, Vec<(u8, u8)>) {
+        let mut tried = Vec::new();
+        let kept = retry_richer_patterns(
+            Some(first),
+            |c| *c,
+            |p, r| {
+                tried.push((p, r));
+                let reason = if p >= adequate_from {
+                    VerdictReason::Fits
+                } else {
+                    VerdictReason::StructureVersusAngle
+                };
+                Some(Some(fit(p, r, reason)))
+            },
+        );
+        (kept.map_or(0, |v| v.pattern_intervals), tried)
+    }
+
+    #[test]
+    fn structure_climbs_the_pattern_ladder_to_the_first_adequate_fit() {
+        let top = SPLINE_MAX_INTERVALS as u8;
+        let (kept, tried) = retry(fit(1, 2, VerdictReason::StructureVersusAngle), 4);
+        assert_eq!(kept, 4);
+        // Richer orders only, the response order kept, stopping at the first adequate fit.
+        assert_eq!(tried, [(2, 2), (4, 2)]);
+        // Nothing fits: every richer order is tried and the first fit stands.
+        let (kept, tried) = retry(fit(1, 0, VerdictReason::StructureVersusAngle), u8::MAX);
+        assert_eq!(kept, 1);
+        assert_eq!(tried.last(), Some(&(top, 0)));
+        // Already at the top: nothing richer to try.
+        let (kept, tried) = retry(fit(top, 0, VerdictReason::StructureVersusAngle), 0);
+        assert_eq!((kept, tried.len()), (top, 0));
+    }
+
+    #[test]
+    fn other_verdicts_are_not_retried() {
+        for reason in [
+            VerdictReason::Fits,
+            VerdictReason::ResidualsAboveNoise,
+            VerdictReason::NoiseUnmeasured,
+        ] {
+            let (kept, tried) = retry(fit(1, 0, reason), 0);
+            assert_eq!((kept, tried.len()), (1, 0), "{reason:?}");
+        }
+    }
 }

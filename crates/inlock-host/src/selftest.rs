@@ -1,8 +1,10 @@
 //! `inlock selftest`: ask the device for its self-test report (`HostMsg::Selftest`, answered by
-//! `DeviceMsg::SelftestReport`) and print it for a person bringing up a board: why the chip last
-//! reset, whether the clock runs from the PLL, which IMU answered where, each ADC channel's dark
-//! level and noise, the link, the stack's high-water mark, and the firmware's version and image
-//! hash. Generic over the port so tests drive it with a simulated device.
+//! `DeviceMsg::SelftestReport`, or `SelftestReportV3` by firmware of protocol versions 1 to 3)
+//! and print it for a person bringing up a board: why the chip last reset, whether the clock
+//! runs from the PLL, which IMU answered where, the dark level and noise of each ADC channel the
+//! image samples (six, or nine on the three-LED receiver), the link, the stack's high-water mark,
+//! and the firmware's version and image hash. Generic over the port so tests drive it with a
+//! simulated device.
 
 use std::fmt::Write as _;
 use std::io::{self, Read, Write};
@@ -14,8 +16,12 @@ use inlock_wire::{
 
 use crate::reader::{Event, FrameReader};
 
-/// Channel names in the report's order (photodiode letter, LED number).
-pub const CHANNELS: [&str; SELFTEST_ADC_CHANNELS] = ["A1", "A2", "B1", "B2", "C1", "C2"];
+/// Channel names in the report's order, `Optical`'s (photodiode letter, LED number); a
+/// two-LED image leaves the LED3 ones (A3, B3, C3) out.
+pub const CHANNELS: [&str; SELFTEST_ADC_CHANNELS] =
+    ["A1", "A2", "A3", "B1", "B2", "B3", "C1", "C2", "C3"];
+/// LED counts a receiver image samples the channels of (six channels or nine).
+const ADC_LED_COUNTS: std::ops::RangeInclusive<u8> = 2..=3;
 /// The BNO055's CHIP_ID.
 pub const BNO055_CHIP_ID: u8 = 0xA0;
 /// ADC full scale (12 bit) and reference (the Teensy's 3.3 V), for the millivolt column.
@@ -78,7 +84,8 @@ pub fn request() -> Vec<u8> {
 }
 
 /// Sends the request on `port` and reads device frames (a streaming device sends others
-/// meanwhile) until the report arrives or `timeout` passes.
+/// meanwhile) until the report arrives or `timeout` passes. A protocol version 1 to 3 device's
+/// six-channel report comes back in the current form (`DeviceMsg::selftest_report`).
 pub fn ask<P: Read + Write>(
     port: &mut P,
     timeout: Duration,
@@ -89,13 +96,16 @@ pub fn ask<P: Read + Write>(
     let mut reader = FrameReader::new(port);
     while started.elapsed() < timeout {
         match reader.next_event()? {
-            Event::Frame { frame, .. } => match frame.msg {
-                DeviceMsg::SelftestReport(r) => return Ok(r),
-                DeviceMsg::Log(l) if l.text.contains("no selftest") => {
+            Event::Frame { frame, .. } => {
+                if let Some(r) = frame.msg.selftest_report() {
+                    return Ok(r);
+                }
+                if let DeviceMsg::Log(l) = frame.msg
+                    && l.text.contains("no selftest")
+                {
                     return Err(SelftestError::Unsupported(l.text.to_string()));
                 }
-                _ => {}
-            },
+            }
             Event::Eof => return Err(SelftestError::Closed),
             Event::Rejected { .. } | Event::Idle => {}
         }
@@ -199,15 +209,30 @@ pub fn format_report(r: &SelftestReport) -> String {
             )
         },
     );
+    let sampled = (0..SELFTEST_ADC_CHANNELS).filter(|&i| r.adc_channel_sampled(i));
+    let leds_ok = ADC_LED_COUNTS.contains(&r.adc_led_count);
     line(
         &mut s,
-        Some(r.adc_samples > 0 && r.adc_timeouts == 0),
+        Some(r.adc_samples > 0 && r.adc_timeouts == 0 && leds_ok),
         format!(
-            "adc: {} samples per channel, {} conversion timeouts since start",
-            r.adc_samples, r.adc_timeouts
+            "adc: {} channels{}, {} samples per channel, {} conversion timeouts since start",
+            sampled.clone().count(),
+            if leds_ok {
+                String::new()
+            } else {
+                format!(
+                    " (the report's LED count {} is not {} or {})",
+                    r.adc_led_count,
+                    ADC_LED_COUNTS.start(),
+                    ADC_LED_COUNTS.end()
+                )
+            },
+            r.adc_samples,
+            r.adc_timeouts
         ),
     );
-    for (i, name) in CHANNELS.iter().enumerate() {
+    for i in sampled {
+        let name = CHANNELS[i];
         let mean = f64::from(r.adc_mean_x16[i]) / 16.0;
         let noise = f64::from(r.adc_noise_x16[i]) / 16.0;
         line(
@@ -263,10 +288,11 @@ pub fn passed(r: &SelftestReport) -> bool {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use inlock_wire::FrameAccumulator;
+    use inlock_wire::{FrameAccumulator, SelftestReportV3Msg};
     use std::os::unix::net::UnixStream;
 
-    /// A healthy board's report: power-on reset, PLL, BNO055 at 0x28, quiet channels.
+    /// A healthy two-LED board's report: power-on reset, PLL, BNO055 at 0x28, six quiet
+    /// channels (LED3's entries empty).
     pub fn healthy() -> SelftestReport {
         SelftestReport {
             t_us: 5_000_000,
@@ -277,8 +303,19 @@ pub(crate) mod tests {
             imu_address: 0x28,
             imu_reconfigurations: 0,
             imu_bus_clears: 0,
-            adc_mean_x16: [16 * 12, 16 * 13, 16 * 11, 16 * 12, 16 * 14, 16 * 12],
-            adc_noise_x16: [20, 18, 22, 19, 25, 21],
+            adc_led_count: 2,
+            adc_mean_x16: [
+                16 * 12,
+                16 * 13,
+                0,
+                16 * 11,
+                16 * 12,
+                0,
+                16 * 14,
+                16 * 12,
+                0,
+            ],
+            adc_noise_x16: [20, 18, 0, 22, 19, 0, 25, 21, 0],
             adc_samples: 128,
             adc_timeouts: 0,
             link: 0,
@@ -286,6 +323,27 @@ pub(crate) mod tests {
             stack_capacity_bytes: 32_768,
             firmware_version: [0, 1, 0],
             image_hash: 0x1234_ABCD,
+        }
+    }
+
+    /// The same board built for the three-LED beacon: nine channels.
+    pub fn healthy_nine() -> SelftestReport {
+        SelftestReport {
+            adc_led_count: 3,
+            adc_mean_x16: [
+                16 * 12,
+                16 * 13,
+                16 * 15,
+                16 * 11,
+                16 * 12,
+                16 * 16,
+                16 * 14,
+                16 * 12,
+                16 * 17,
+            ],
+            // Odd or multiples of 4: no ties when printed to 1/100 count.
+            adc_noise_x16: [20, 17, 29, 23, 19, 27, 25, 21, 28],
+            ..healthy()
         }
     }
 
@@ -299,6 +357,7 @@ pub(crate) mod tests {
             "core 72.000 MHz",
             "PLL locked",
             "chip id 0xa0 (BNO055) at 0x28",
+            "adc: 6 channels, 128 samples per channel",
             "A1: level    12.0 counts (   9.7 mV), noise  1.25 counts rms",
             "C2: level    12.0",
             "link: UART0",
@@ -306,25 +365,89 @@ pub(crate) mod tests {
         ] {
             assert!(text.contains(want), "missing {want:?} in\n{text}");
         }
+        for absent in ["A3:", "B3:", "C3:"] {
+            assert!(
+                !text.contains(absent),
+                "{absent} in a six-channel report\n{text}"
+            );
+        }
         assert_eq!(text.lines().count(), 14);
+    }
+
+    #[test]
+    fn a_nine_channel_report_names_and_judges_all_nine() {
+        let text = format_report(&healthy_nine());
+        assert!(passed(&healthy_nine()), "{text}");
+        let lines: Vec<&str> = text.lines().collect();
+        // The channel lines follow the adc line, in the report's (Optical's) order.
+        let adc = lines
+            .iter()
+            .position(|l| l.contains("adc: 9 channels, 128 samples per channel"))
+            .unwrap_or_else(|| panic!("{text}"));
+        for (k, (name, level, noise)) in [
+            ("A1", "12.0", "1.25"),
+            ("A2", "13.0", "1.06"),
+            ("A3", "15.0", "1.81"),
+            ("B1", "11.0", "1.44"),
+            ("B2", "12.0", "1.19"),
+            ("B3", "16.0", "1.69"),
+            ("C1", "14.0", "1.56"),
+            ("C2", "12.0", "1.31"),
+            ("C3", "17.0", "1.75"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let l = lines[adc + 1 + k];
+            assert!(
+                l.starts_with("ok") && l.contains(&format!("{name}: level {level:>7}")),
+                "{l}"
+            );
+            assert!(l.contains(&format!("noise {noise:>5} counts rms")), "{l}");
+        }
+        assert_eq!(lines.len(), 17);
     }
 
     #[test]
     fn each_failure_is_flagged() {
         type Breaks = fn(&mut SelftestReport);
-        let cases: [(Breaks, &str); 6] = [
-            (|r| r.reset_srs = [0x20, 0], "watchdog"),
-            (|r| r.clock_flags = 0b001, "PLL not locked"),
+        let cases: [(fn() -> SelftestReport, Breaks, &str); 9] = [
+            (healthy, |r| r.reset_srs = [0x20, 0], "watchdog"),
+            (healthy, |r| r.clock_flags = 0b001, "PLL not locked"),
             (
+                healthy,
                 |r| (r.imu_chip_id, r.imu_address) = (0, 0),
                 "no BNO055 answered",
             ),
-            (|r| r.imu_chip_id = 0x55, "not a BNO055"),
-            (|r| r.adc_mean_x16[3] = 4095 * 16, "B2: level  4095.0"),
-            (|r| r.stack_peak_bytes = 40_000, "stack: peak 40000 B"),
+            (healthy, |r| r.imu_chip_id = 0x55, "not a BNO055"),
+            (
+                healthy,
+                |r| r.adc_mean_x16[4] = 4095 * 16,
+                "B2: level  4095.0",
+            ),
+            (
+                healthy_nine,
+                |r| r.adc_mean_x16[8] = 4095 * 16,
+                "C3: level  4095.0",
+            ),
+            (
+                healthy_nine,
+                |r| r.adc_led_count = 4,
+                "the report's LED count 4 is not 2 or 3",
+            ),
+            (
+                healthy,
+                |r| r.adc_led_count = 1,
+                "adc: 3 channels (the report's LED count 1",
+            ),
+            (
+                healthy,
+                |r| r.stack_peak_bytes = 40_000,
+                "stack: peak 40000 B",
+            ),
         ];
-        for (break_it, want) in cases {
-            let mut r = healthy();
+        for (base, break_it, want) in cases {
+            let mut r = base();
             break_it(&mut r);
             let text = format_report(&r);
             let bad = text
@@ -347,8 +470,8 @@ pub(crate) mod tests {
         assert_eq!(reset_causes([0xFF, 0xFF]).len(), 13);
     }
 
-    /// A device that streams a frame, then answers the Selftest request with `report`.
-    fn device(mut sock: UnixStream, report: SelftestReport) -> std::thread::JoinHandle<bool> {
+    /// A device that streams a frame, then answers the Selftest request with `answer`.
+    fn device(mut sock: UnixStream, answer: DeviceMsg) -> std::thread::JoinHandle<bool> {
         std::thread::spawn(move || {
             let mut out = vec![0u8; inlock_wire::DEVICE_MAX_FRAME_LEN];
             let mut send = |sock: &mut UnixStream, msg: DeviceMsg| {
@@ -373,7 +496,7 @@ pub(crate) mod tests {
                             ..
                         }) = inlock_wire::decode::<HostMsg>(raw)
                     {
-                        send(&mut sock, DeviceMsg::SelftestReport(report));
+                        send(&mut sock, answer);
                         return true;
                     }
                 }
@@ -381,15 +504,49 @@ pub(crate) mod tests {
         })
     }
 
-    #[test]
-    fn the_report_travels_and_decodes_field_for_field() {
+    fn ask_device(answer: DeviceMsg) -> SelftestReport {
         let (mut host, dev) = UnixStream::pair().unwrap();
         host.set_read_timeout(Some(Duration::from_millis(50)))
             .unwrap();
-        let dev = device(dev, healthy());
+        let dev = device(dev, answer);
         let got = ask(&mut host, Duration::from_secs(5)).unwrap();
-        assert_eq!(got, healthy());
         assert!(dev.join().unwrap(), "the device saw the request");
+        got
+    }
+
+    #[test]
+    fn the_report_travels_and_decodes_field_for_field() {
+        for report in [healthy(), healthy_nine()] {
+            assert_eq!(ask_device(DeviceMsg::SelftestReport(report)), report);
+        }
+    }
+
+    #[test]
+    fn a_version_3_devices_six_channel_report_is_read() {
+        let h = healthy();
+        let old = SelftestReportV3Msg {
+            t_us: h.t_us,
+            reset_srs: h.reset_srs,
+            core_hz: h.core_hz,
+            clock_flags: h.clock_flags,
+            imu_chip_id: h.imu_chip_id,
+            imu_address: h.imu_address,
+            imu_reconfigurations: h.imu_reconfigurations,
+            imu_bus_clears: h.imu_bus_clears,
+            // [A1, A2, B1, B2, C1, C2]: `healthy`'s six figures without LED3's gaps.
+            adc_mean_x16: [16 * 12, 16 * 13, 16 * 11, 16 * 12, 16 * 14, 16 * 12],
+            adc_noise_x16: [20, 18, 22, 19, 25, 21],
+            adc_samples: h.adc_samples,
+            adc_timeouts: h.adc_timeouts,
+            link: h.link,
+            stack_peak_bytes: h.stack_peak_bytes,
+            stack_capacity_bytes: h.stack_capacity_bytes,
+            firmware_version: h.firmware_version,
+            image_hash: h.image_hash,
+        };
+        let got = ask_device(DeviceMsg::SelftestReportV3(old));
+        assert_eq!(got, h);
+        assert_eq!(format_report(&got), format_report(&h));
     }
 
     #[test]

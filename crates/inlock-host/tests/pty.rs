@@ -599,7 +599,7 @@ fn set_config_reports_the_devices_answer() {
     );
 }
 
-/// A healthy board's self-test report, as the firmware would send it.
+/// A healthy two-LED board's self-test report, as the firmware would send it: six channels.
 fn healthy_selftest() -> inlock_wire::SelftestReport {
     inlock_wire::SelftestReport {
         t_us: 2_000_000,
@@ -610,8 +610,9 @@ fn healthy_selftest() -> inlock_wire::SelftestReport {
         imu_address: 0x28,
         imu_reconfigurations: 0,
         imu_bus_clears: 0,
-        adc_mean_x16: [200; 6],
-        adc_noise_x16: [24; 6],
+        adc_led_count: 2,
+        adc_mean_x16: [200, 200, 0, 200, 200, 0, 200, 200, 0],
+        adc_noise_x16: [24, 24, 0, 24, 24, 0, 24, 24, 0],
         adc_samples: 128,
         adc_timeouts: 0,
         link: 0,
@@ -625,6 +626,11 @@ fn healthy_selftest() -> inlock_wire::SelftestReport {
 /// Plays the device for one `inlock selftest`: streams a Status frame, waits for the Selftest
 /// request on the master side and answers with `report`.
 fn answer_selftest(master: &mut TTYPort, report: inlock_wire::SelftestReport) {
+    answer_selftest_with(master, DeviceMsg::SelftestReport(report));
+}
+
+/// [`answer_selftest`] with any answer (another protocol version's report).
+fn answer_selftest_with(master: &mut TTYPort, answer: DeviceMsg) {
     use inlock_wire::{Frame, HOST_MAX_FRAME_LEN, HostMsg, Status};
     let mut out = vec![0u8; inlock_wire::DEVICE_MAX_FRAME_LEN];
     let f = inlock_wire::encode(
@@ -663,7 +669,7 @@ fn answer_selftest(master: &mut TTYPort, report: inlock_wire::SelftestReport) {
                 let f = inlock_wire::encode(
                     &Frame {
                         seq: 2,
-                        msg: DeviceMsg::SelftestReport(report),
+                        msg: answer,
                     },
                     &mut out,
                 )
@@ -725,4 +731,68 @@ fn selftest_prints_the_devices_report() {
         "{text}"
     );
     assert!(String::from_utf8_lossy(&out.stderr).contains("found failures"));
+}
+
+/// The text `inlock selftest` printed for `answer`, which must pass.
+fn selftest_text(master: &mut TTYPort, port: &Path, answer: DeviceMsg) -> String {
+    let child = selftest_child(port);
+    answer_selftest_with(master, answer);
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+#[test]
+fn selftest_prints_every_channel_the_device_reports() {
+    let _guard = serial_guard();
+    let (mut master, _slave, port) = pair();
+
+    // The three-LED receiver's image: nine channels, LED3's with their own levels.
+    let mut nine = healthy_selftest();
+    nine.adc_led_count = 3;
+    nine.adc_mean_x16 = [200, 200, 40 * 16, 200, 200, 41 * 16, 200, 200, 42 * 16];
+    nine.adc_noise_x16 = [24, 24, 32, 24, 24, 36, 24, 24, 40];
+    let text = selftest_text(&mut master, &port, DeviceMsg::SelftestReport(nine));
+    assert!(text.contains("adc: 9 channels, 128 samples"), "{text}");
+    for want in [
+        "A3: level    40.0 counts",
+        "B3: level    41.0 counts",
+        "C3: level    42.0 counts",
+        "C3: level    42.0 counts (  33.8 mV), noise  2.50 counts rms",
+    ] {
+        assert!(text.contains(want), "missing {want:?} in\n{text}");
+    }
+    let channel_lines = text.lines().filter(|l| l.contains(": level")).count();
+    assert_eq!(channel_lines, 9, "{text}");
+
+    // Firmware of protocol version 3 answers with its six-channel report: read, six printed.
+    let old = inlock_wire::SelftestReportV3Msg {
+        adc_mean_x16: [200; 6],
+        adc_noise_x16: [24; 6],
+        adc_samples: 128,
+        imu_chip_id: 0xA0,
+        imu_address: 0x28,
+        clock_flags: 0b111,
+        reset_srs: [0x80, 0],
+        stack_capacity_bytes: 32_768,
+        ..Default::default()
+    };
+    let text = selftest_text(&mut master, &port, DeviceMsg::SelftestReportV3(old));
+    assert!(text.contains("adc: 6 channels, 128 samples"), "{text}");
+    // Each channel line reads "ok      A1: level ...": the verdict, then the name.
+    let channels: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains(": level"))
+        .filter_map(|l| l.split_whitespace().nth(1))
+        .collect();
+    assert_eq!(
+        channels,
+        ["A1:", "A2:", "B1:", "B2:", "C1:", "C2:"],
+        "{text}"
+    );
 }

@@ -12,8 +12,11 @@ use serde::{Deserialize, Serialize};
 /// variant index. A version 3 device also sets the `DEVICE_SLOT_LOCKED` health bit (bit 20) in
 /// its statuses and estimates while locked: a bit of the same `u32`, compatible both ways
 /// (readers that do not know it ignore it; recordings of older firmware never set it, and
-/// their statuses' `lock_state` still tells), so no new version.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// their statuses' `lock_state` still tells), so no new version. Version 4 sends
+/// [`DeviceMsg::SelftestReport`] with room for nine ADC channels and the count of LEDs whose
+/// channels the image samples; versions 1 to 3's six-channel [`DeviceMsg::SelftestReportV3`]
+/// keeps its variant index.
+pub const PROTOCOL_VERSION: u16 = 4;
 /// Oldest protocol version whose frames this build still decodes (recordings).
 pub const OLDEST_READABLE_PROTOCOL_VERSION: u16 = 1;
 /// UART baud rate of the device link (UART0 on Teensy pins 0/1). About 6× the telemetry rate.
@@ -68,12 +71,15 @@ pub enum DeviceMsg {
     Log(Log),
     /// Answer to [`HostMsg::Ping`] with the same token.
     Pong(u32),
-    /// Answer to [`HostMsg::Selftest`].
-    SelftestReport(SelftestReport),
+    /// Answer to [`HostMsg::Selftest`], protocol versions 1 to 3: six ADC channels (read, never
+    /// sent).
+    SelftestReportV3(SelftestReportV3Msg),
     /// The estimator's output after an optical frame.
     Estimate(EstimateMsg),
     /// Counters and timing of the device, the beacon slot lock, the dark levels.
     Status(Status),
+    /// Answer to [`HostMsg::Selftest`]: every ADC channel the image samples (six or nine).
+    SelftestReport(SelftestReport),
 }
 
 /// Host → device messages.
@@ -221,6 +227,15 @@ impl DeviceMsg {
             _ => None,
         }
     }
+
+    /// The self-test report this message carries, of any protocol version.
+    pub fn selftest_report(&self) -> Option<SelftestReport> {
+        match self {
+            DeviceMsg::SelftestReport(r) => Some(*r),
+            DeviceMsg::SelftestReportV3(r) => Some((*r).into()),
+            _ => None,
+        }
+    }
 }
 
 /// Device counters and loop timing as protocol versions 1 and 2 sent them.
@@ -312,11 +327,26 @@ impl From<StatusV2Msg> for Status {
     }
 }
 
-/// Number of analog channels a [`SelftestReport`] covers (three photodiodes × two LEDs), in the
-/// firmware's sampling order `[A1, A2, B1, B2, C1, C2]` (photodiode letter, LED number).
-pub const SELFTEST_ADC_CHANNELS: usize = 6;
+/// ADC channels a [`SelftestReport`] has room for (three photodiodes × up to three LEDs), in
+/// [`Optical`]'s amplitude order `[A1, A2, A3, B1, B2, B3, C1, C2, C3]` (photodiode letter, LED
+/// number): channel `pd * 3 + led`.
+pub const SELFTEST_ADC_CHANNELS: usize = 9;
+/// ADC channels a [`SelftestReportV3Msg`] carried (three photodiodes × two LEDs), in the two-LED
+/// board's sampling order `[A1, A2, B1, B2, C1, C2]`.
+pub const SELFTEST_V3_ADC_CHANNELS: usize = 6;
+/// Where each of a [`SelftestReportV3Msg`]'s channels sits in a [`SelftestReport`].
+const V3_CHANNEL_INDEX: [usize; SELFTEST_V3_ADC_CHANNELS] = [0, 1, 3, 4, 6, 7];
 
 /// The device's answer to [`HostMsg::Selftest`]: what a first bring-up needs to know.
+///
+/// The ADC figures are fixed nine-entry arrays in [`Optical`]'s order with
+/// [`adc_led_count`](Self::adc_led_count) saying which entries hold figures, the layout of
+/// [`Optical::amplitude_v`] and [`Status::dark_v`], rather than a list as long as the image's
+/// channel table: a channel has the same index on the six- and the nine-channel image, so a
+/// reader names it (and matches it with the status frame's dark levels) without knowing which
+/// image answered. The longest encoding is the same as a `heapless::Vec<_, 9>`'s (its length
+/// prefix in place of the count); a six-channel report spends a byte per absent entry (a zero
+/// varint) in a message sent once per `inlock selftest`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct SelftestReport {
     /// Time of the report, µs.
@@ -337,6 +367,10 @@ pub struct SelftestReport {
     pub imu_reconfigurations: u32,
     /// I2C bus clears after repeated bus errors since start.
     pub imu_bus_clears: u32,
+    /// LEDs whose channels the image samples (2: six channels, 3: nine): the entries
+    /// `pd * 3 + led` with `led < adc_led_count` of the two arrays below hold figures, the
+    /// others are 0.
+    pub adc_led_count: u8,
     /// Mean raw ADC counts per channel over the measurement, in 1/16 count (the dark level
     /// when the beacon is off or covered).
     pub adc_mean_x16: [u16; SELFTEST_ADC_CHANNELS],
@@ -357,6 +391,84 @@ pub struct SelftestReport {
     /// FNV-1a 32-bit hash of the image's flash bytes as loaded (vector table to the end of the
     /// initialised data's load image); `cargo xtask flash --hex-only` prints the same hash.
     pub image_hash: u32,
+}
+
+impl SelftestReport {
+    /// True when channel `i` ([`SELFTEST_ADC_CHANNELS`] order) holds figures.
+    pub fn adc_channel_sampled(&self, i: usize) -> bool {
+        i < SELFTEST_ADC_CHANNELS && i % 3 < usize::from(self.adc_led_count)
+    }
+}
+
+/// The self-test report as protocol versions 1 to 3 sent it: six ADC channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct SelftestReportV3Msg {
+    /// See [`SelftestReport::t_us`].
+    pub t_us: u64,
+    /// See [`SelftestReport::reset_srs`].
+    pub reset_srs: [u8; 2],
+    /// See [`SelftestReport::core_hz`].
+    pub core_hz: u32,
+    /// See [`SelftestReport::clock_flags`].
+    pub clock_flags: u8,
+    /// See [`SelftestReport::imu_chip_id`].
+    pub imu_chip_id: u8,
+    /// See [`SelftestReport::imu_address`].
+    pub imu_address: u8,
+    /// See [`SelftestReport::imu_reconfigurations`].
+    pub imu_reconfigurations: u32,
+    /// See [`SelftestReport::imu_bus_clears`].
+    pub imu_bus_clears: u32,
+    /// Mean raw ADC counts per channel, 1/16 count, order `[A1, A2, B1, B2, C1, C2]`.
+    pub adc_mean_x16: [u16; SELFTEST_V3_ADC_CHANNELS],
+    /// Standard deviation of the raw counts per channel, 1/16 count, the same order.
+    pub adc_noise_x16: [u16; SELFTEST_V3_ADC_CHANNELS],
+    /// See [`SelftestReport::adc_samples`].
+    pub adc_samples: u16,
+    /// See [`SelftestReport::adc_timeouts`].
+    pub adc_timeouts: u32,
+    /// See [`SelftestReport::link`].
+    pub link: u8,
+    /// See [`SelftestReport::stack_peak_bytes`].
+    pub stack_peak_bytes: u32,
+    /// See [`SelftestReport::stack_capacity_bytes`].
+    pub stack_capacity_bytes: u32,
+    /// See [`SelftestReport::firmware_version`].
+    pub firmware_version: [u16; 3],
+    /// See [`SelftestReport::image_hash`].
+    pub image_hash: u32,
+}
+
+impl From<SelftestReportV3Msg> for SelftestReport {
+    /// Versions 1 to 3 sampled the two-LED board's six channels: LED3's entries stay 0.
+    fn from(r: SelftestReportV3Msg) -> SelftestReport {
+        let mut adc_mean_x16 = [0; SELFTEST_ADC_CHANNELS];
+        let mut adc_noise_x16 = [0; SELFTEST_ADC_CHANNELS];
+        for (v3, &i) in V3_CHANNEL_INDEX.iter().enumerate() {
+            adc_mean_x16[i] = r.adc_mean_x16[v3];
+            adc_noise_x16[i] = r.adc_noise_x16[v3];
+        }
+        SelftestReport {
+            t_us: r.t_us,
+            reset_srs: r.reset_srs,
+            core_hz: r.core_hz,
+            clock_flags: r.clock_flags,
+            imu_chip_id: r.imu_chip_id,
+            imu_address: r.imu_address,
+            imu_reconfigurations: r.imu_reconfigurations,
+            imu_bus_clears: r.imu_bus_clears,
+            adc_led_count: 2,
+            adc_mean_x16,
+            adc_noise_x16,
+            adc_samples: r.adc_samples,
+            adc_timeouts: r.adc_timeouts,
+            link: r.link,
+            stack_peak_bytes: r.stack_peak_bytes,
+            stack_capacity_bytes: r.stack_capacity_bytes,
+            firmware_version: r.firmware_version,
+            image_hash: r.image_hash,
+        }
+    }
 }
 
 /// Severity of a [`Log`].

@@ -7,7 +7,10 @@
 //! encodes to exactly the bound, so a field added without updating the bound fails the tests.
 
 use crate::cobs::max_encoded_len;
-use crate::message::{DeviceMsg, HostMsg, LOG_TEXT_MAX, SELFTEST_ADC_CHANNELS, SET_CONFIG_MAX};
+use crate::message::{
+    DeviceMsg, HostMsg, LOG_TEXT_MAX, SELFTEST_ADC_CHANNELS, SELFTEST_V3_ADC_CHANNELS,
+    SET_CONFIG_MAX,
+};
 
 /// Largest postcard varint of a `u16`, bytes.
 pub const VARINT_U16_MAX: usize = 3;
@@ -55,23 +58,37 @@ const STATUS_V2_MAX: usize = VARINT_U64_MAX + 9 * VARINT_U32_MAX;
 const STATUS_MAX: usize = STATUS_V2_MAX + 1 + 2 * 4 + 1 + 9 * 4;
 const LOG_MAX: usize = VARINT_U64_MAX + 1 + varint_len(LOG_TEXT_MAX) + LOG_TEXT_MAX;
 const PONG_MAX: usize = VARINT_U32_MAX;
-/// Longest postcard payload of a [`crate::SelftestReport`], bytes.
-pub const SELFTEST_REPORT_MAX: usize = VARINT_U64_MAX
-    + 2
-    + VARINT_U32_MAX
-    + 3
-    + 2 * VARINT_U32_MAX
-    + 2 * SELFTEST_ADC_CHANNELS * VARINT_U16_MAX
-    + VARINT_U16_MAX
-    + VARINT_U32_MAX
-    + 1
-    + 2 * VARINT_U32_MAX
-    + 3 * VARINT_U16_MAX
-    + VARINT_U32_MAX;
+/// Longest postcard payload of a [`crate::SelftestReportV3Msg`], bytes.
+pub const SELFTEST_REPORT_V3_MAX: usize = selftest_report_max(SELFTEST_V3_ADC_CHANNELS);
+/// Longest postcard payload of a [`crate::SelftestReport`], bytes: version 3's with nine
+/// channels and the LED count byte.
+pub const SELFTEST_REPORT_MAX: usize = selftest_report_max(SELFTEST_ADC_CHANNELS) + 1;
+
+/// The self-test report's fields, in order, with `channels` entries in each ADC array.
+const fn selftest_report_max(channels: usize) -> usize {
+    VARINT_U64_MAX
+        + 2
+        + VARINT_U32_MAX
+        + 3
+        + 2 * VARINT_U32_MAX
+        + 2 * channels * VARINT_U16_MAX
+        + VARINT_U16_MAX
+        + VARINT_U32_MAX
+        + 1
+        + 2 * VARINT_U32_MAX
+        + 3 * VARINT_U16_MAX
+        + VARINT_U32_MAX
+}
 
 const DEVICE_PAYLOAD_MAX: usize = max(
     max(max(HELLO_MAX, IMU_MAX), max(OPTICAL_MAX, ESTIMATE_MAX)),
-    max(max(STATUS_MAX, LOG_MAX), max(PONG_MAX, SELFTEST_REPORT_MAX)),
+    max(
+        max(
+            max(STATUS_MAX, LOG_MAX),
+            max(PONG_MAX, SELFTEST_REPORT_V3_MAX),
+        ),
+        SELFTEST_REPORT_MAX,
+    ),
 );
 
 // Host → device.
@@ -103,9 +120,10 @@ pub const MAX_PAYLOAD_LEN: usize = max(
 ) + CRC_LEN;
 
 // The numbers other code relies on, pinned: a change here is a protocol change to announce.
-const _: () = assert!(DEVICE_MAX_FRAME_LEN == 120);
+// The nine-channel self-test report is the longest device message (protocol version 4).
+const _: () = assert!(DEVICE_MAX_FRAME_LEN == 130);
 const _: () = assert!(HOST_MAX_FRAME_LEN == 533);
 // Device frames need one COBS code byte (payload below 254 bytes).
 const _: () = assert!(<DeviceMsg as WireMessage>::MAX_POSTCARD_LEN + CRC_LEN < 254);
-// A device frame leaves the 460 800 Bd UART (10 bits per byte) in well under a millisecond.
+// A device frame leaves the 460 800 Bd UART (10 bits per byte) in under 3 ms.
 const _: () = assert!(DEVICE_MAX_FRAME_LEN * 10 * 1_000_000 / 460_800 < 3_000);

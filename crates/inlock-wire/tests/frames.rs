@@ -108,7 +108,57 @@ fn device_frames() -> Vec<Frame<DeviceMsg>> {
                 dark_v: [0.02, 0.0125, 0.0, 0.021, 0.013, 0.0, 0.0195, 0.012, 0.0],
             }),
         },
+        Frame {
+            seq: 9,
+            msg: DeviceMsg::SelftestReportV3(SelftestReportV3Msg {
+                adc_mean_x16: [192, 208, 176, 192, 224, 192],
+                adc_noise_x16: [20, 18, 22, 19, 25, 21],
+                link: 1,
+                ..selftest_v3_fields()
+            }),
+        },
+        Frame {
+            seq: 10,
+            msg: DeviceMsg::SelftestReport(SelftestReport {
+                adc_led_count: 3,
+                adc_mean_x16: [192, 208, 200, 176, 192, 184, 224, 192, 216],
+                adc_noise_x16: [20, 18, 17, 22, 19, 23, 25, 21, 24],
+                link: 0,
+                ..selftest_v3_fields().into()
+            }),
+        },
+        Frame {
+            seq: 11,
+            msg: DeviceMsg::SelftestReport(SelftestReport {
+                adc_led_count: 2,
+                adc_mean_x16: [192, 208, 0, 176, 192, 0, 224, 192, 0],
+                adc_noise_x16: [20, 18, 0, 22, 19, 0, 25, 21, 0],
+                link: 1,
+                ..selftest_v3_fields().into()
+            }),
+        },
     ]
+}
+
+/// A healthy board's self-test figures besides the ADC channels and the link.
+fn selftest_v3_fields() -> SelftestReportV3Msg {
+    SelftestReportV3Msg {
+        t_us: 5_000_000,
+        reset_srs: [0x80, 0x00],
+        core_hz: 72_000_000,
+        clock_flags: 0b111,
+        imu_chip_id: 0xA0,
+        imu_address: 0x28,
+        imu_reconfigurations: 0,
+        imu_bus_clears: 1,
+        adc_samples: 128,
+        adc_timeouts: 0,
+        stack_peak_bytes: 3_100,
+        stack_capacity_bytes: 32_768,
+        firmware_version: [0, 1, 0],
+        image_hash: 0x1234_ABCD,
+        ..SelftestReportV3Msg::default()
+    }
 }
 
 fn host_frames() -> Vec<Frame<HostMsg>> {
@@ -153,8 +203,10 @@ fn enc<M: serde::Serialize>(f: &Frame<M>) -> Vec<u8> {
 /// recordings still read; its status now decodes as `StatusV2`); the eighth is version 2's
 /// estimate and the ninth version 3's status of a locked receiver (its health the slot-lock
 /// bit), both derived independently of this encoder (Python: struct.pack("<f"), LEB128,
-/// zlib.crc32, COBS), which reproduces the first seven.
-const GOLDEN_DEVICE: [&str; 9] = [
+/// zlib.crc32, COBS), which reproduces the first seven. The last three are self-test reports,
+/// derived the same way: versions 1 to 3's six-channel one (now `SelftestReportV3`, variant 7),
+/// and version 4's (variant 10) from a nine-channel image and from a six-channel one.
+const GOLDEN_DEVICE: [&str; 12] = [
     "01010201020107c5bbf2880802054870951100",
     "0e0101c0843d0ad7233c0ad7a3bc0101123fcdcccc3dcdcc4cbec3f51c41d19a9cbc00",
     "180202f0ee3ed0d23de0a03ef0ee3e02cdcc4c3f9a99193f010101010107403fcdcc0c3f010101053333333f0101023f01010105f9473fc400",
@@ -164,6 +216,9 @@ const GOLDEN_DEVICE: [&str; 9] = [
     "0c0606effdb6f50dca7cc42000",
     "060708f0ee3e0101023f010380be01010105cdcc4c3e010101010103803f01010101010101010101010517b7d13801010101010101010101010517b7d138010101010101010101010101010101166f12833aacc5a737acc527b717b7d139012dcea05600",
     "09080980897ac8010101058407c20306038080400204d85646010cc5c2010ad7a33ccdcc4c3c010101093108ac3cf4fd543c0101010977be9f3ca69b443c01010105e0920acc00",
+    "080907c096b102800880c4aa2207a0281601c001d001b001c001e001c001141216131915800107019c1880800202010acdd7d29101598daf7c00",
+    "080a0ac096b102800880c4aa2207a028200103c001d001c801b001c001b801e001c001d801141211161317191518800101069c1880800202010acdd7d291011f7e983e00",
+    "080b0ac096b102800880c4aa2207a028070102c001d00105b001c00105e001c00103141203161303191503800107019c1880800202010acdd7d291012e73a40700",
 ];
 const GOLDEN_HOST: [&str; 4] = [
     "0101062ac410fa2400",
@@ -180,6 +235,33 @@ fn golden_device_frames() {
         assert_eq!(&decode::<DeviceMsg>(&raw).unwrap(), f);
         assert_eq!(&decode_in_place::<DeviceMsg>(&mut raw).unwrap(), f);
     }
+}
+
+#[test]
+fn a_version_3_selftest_report_reads_with_its_channels_in_place() {
+    let frames = device_frames();
+    let DeviceMsg::SelftestReportV3(old) = frames[9].msg else {
+        panic!("frame 9 is version 3's report");
+    };
+    let r = frames[9].msg.selftest_report().unwrap();
+    // A1, A2, B1, B2, C1, C2 land at their nine-channel indices; LED3's stay empty.
+    for (v3, nine) in [0, 1, 3, 4, 6, 7].into_iter().enumerate() {
+        assert_eq!(r.adc_mean_x16[nine], old.adc_mean_x16[v3]);
+        assert_eq!(r.adc_noise_x16[nine], old.adc_noise_x16[v3]);
+        assert!(r.adc_channel_sampled(nine));
+    }
+    for led3 in [2, 5, 8] {
+        assert_eq!((r.adc_mean_x16[led3], r.adc_noise_x16[led3]), (0, 0));
+        assert!(!r.adc_channel_sampled(led3));
+    }
+    assert_eq!(r.adc_led_count, 2);
+    // Everything else is carried over: the same report as a six-channel image's version 4 one.
+    assert_eq!(frames[11].msg.selftest_report(), Some(r));
+    assert_eq!(
+        frames[10].msg.selftest_report().map(|r| r.adc_led_count),
+        Some(3)
+    );
+    assert_eq!(frames[0].msg.selftest_report(), None);
 }
 
 #[test]
@@ -296,6 +378,7 @@ fn largest_device_frames() -> Vec<Frame<DeviceMsg>> {
             text,
         }),
         DeviceMsg::Pong(s),
+        DeviceMsg::SelftestReportV3(largest_selftest_v3()),
         DeviceMsg::SelftestReport(largest_selftest()),
     ]
     .into_iter()
@@ -313,6 +396,7 @@ fn largest_selftest() -> SelftestReport {
         imu_address: 0xFF,
         imu_reconfigurations: u32::MAX,
         imu_bus_clears: u32::MAX,
+        adc_led_count: 0xFF,
         adc_mean_x16: [u16::MAX; SELFTEST_ADC_CHANNELS],
         adc_noise_x16: [u16::MAX; SELFTEST_ADC_CHANNELS],
         adc_samples: u16::MAX,
@@ -322,6 +406,29 @@ fn largest_selftest() -> SelftestReport {
         stack_capacity_bytes: u32::MAX,
         firmware_version: [u16::MAX; 3],
         image_hash: u32::MAX,
+    }
+}
+
+fn largest_selftest_v3() -> SelftestReportV3Msg {
+    let r = largest_selftest();
+    SelftestReportV3Msg {
+        t_us: r.t_us,
+        reset_srs: r.reset_srs,
+        core_hz: r.core_hz,
+        clock_flags: r.clock_flags,
+        imu_chip_id: r.imu_chip_id,
+        imu_address: r.imu_address,
+        imu_reconfigurations: r.imu_reconfigurations,
+        imu_bus_clears: r.imu_bus_clears,
+        adc_mean_x16: [u16::MAX; SELFTEST_V3_ADC_CHANNELS],
+        adc_noise_x16: [u16::MAX; SELFTEST_V3_ADC_CHANNELS],
+        adc_samples: r.adc_samples,
+        adc_timeouts: r.adc_timeouts,
+        link: r.link,
+        stack_peak_bytes: r.stack_peak_bytes,
+        stack_capacity_bytes: r.stack_capacity_bytes,
+        firmware_version: r.firmware_version,
+        image_hash: r.image_hash,
     }
 }
 
@@ -338,8 +445,18 @@ fn selftest_report_bound_is_tight_and_within_the_device_frame() {
         postcard.len(),
         inlock_wire::size::VARINT_U32_MAX + 1 + inlock_wire::size::SELFTEST_REPORT_MAX
     );
-    assert!(enc(&f).len() <= DEVICE_MAX_FRAME_LEN);
+    // The longest device message: it sets the device frame bound.
+    assert_eq!(enc(&f).len(), DEVICE_MAX_FRAME_LEN);
     assert_eq!(decode::<DeviceMsg>(&enc(&f)).unwrap(), f);
+    let old = Frame {
+        seq: u32::MAX,
+        msg: DeviceMsg::SelftestReportV3(largest_selftest_v3()),
+    };
+    assert_eq!(
+        postcard::to_slice(&old, &mut buf).unwrap().len(),
+        inlock_wire::size::VARINT_U32_MAX + 1 + inlock_wire::size::SELFTEST_REPORT_V3_MAX
+    );
+    assert_eq!(decode::<DeviceMsg>(&enc(&old)).unwrap(), old);
     let req = Frame {
         seq: 9,
         msg: HostMsg::Selftest,
@@ -546,8 +663,8 @@ proptest! {
     /// closed by a delimiter.
     #[test]
     fn good_frames_survive_noise(
-        // One noise burst before each of the nine frames of `device_frames`.
-        noise in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..300), 9),
+        // One noise burst before each of the twelve frames of `device_frames`.
+        noise in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..300), 12),
         piece in 1usize..80,
     ) {
         let frames: Vec<Vec<u8>> = device_frames().iter().map(enc).collect();

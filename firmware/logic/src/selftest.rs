@@ -1,34 +1,42 @@
 //! The self-test's ADC figures: each channel's mean (the dark level when the beacon is off) and
 //! noise (standard deviation) over a burst of raw samples, reported in 1/16 count
-//! (`inlock_wire::SelftestReport`). The sample interrupt feeds [`ChannelStats`] while a self-test
-//! is collecting; everything else in the report is read by the board.
+//! (`inlock_wire::SelftestReport`). The sample interrupt feeds [`ChannelStats`] every channel the
+//! image scans (six or nine) while a self-test is collecting; [`ChannelStats::fill_report`] puts
+//! each at its report index. Everything else in the report is read by the board.
 
-use crate::pins::ANALOG_CHANNELS;
+use crate::pins::AnalogPin;
+use inlock_wire::{SELFTEST_ADC_CHANNELS, SelftestReport};
 
 /// Samples per channel a self-test collects: 32 ms at 4 kHz, so that the main loop's wait for
 /// them (plus the image hash) stays inside the paper image's 4-slot (60 ms) queue.
 pub const SAMPLES: u32 = 128;
 
-/// Running sums of raw counts per channel.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct ChannelStats {
-    sum: [u32; ANALOG_CHANNELS],
-    sum_sq: [u64; ANALOG_CHANNELS],
+/// Running sums of raw counts per channel, for `N` channels in the image's sampling order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelStats<const N: usize> {
+    sum: [u32; N],
+    sum_sq: [u64; N],
     n: u32,
 }
 
-impl ChannelStats {
+impl<const N: usize> Default for ChannelStats<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> ChannelStats<N> {
     /// No samples yet.
     pub const fn new() -> Self {
         ChannelStats {
-            sum: [0; ANALOG_CHANNELS],
-            sum_sq: [0; ANALOG_CHANNELS],
+            sum: [0; N],
+            sum_sq: [0; N],
             n: 0,
         }
     }
 
     /// Adds one sample of every channel (until [`SAMPLES`] are in).
-    pub fn push(&mut self, raw: [u16; ANALOG_CHANNELS]) {
+    pub fn push(&mut self, raw: &[u16; N]) {
         if self.done() {
             return;
         }
@@ -50,8 +58,8 @@ impl ChannelStats {
     }
 
     /// Mean per channel in 1/16 count, rounded to nearest (0 without samples).
-    pub fn mean_x16(&self) -> [u16; ANALOG_CHANNELS] {
-        let mut out = [0; ANALOG_CHANNELS];
+    pub fn mean_x16(&self) -> [u16; N] {
+        let mut out = [0; N];
         if self.n == 0 {
             return out;
         }
@@ -64,8 +72,8 @@ impl ChannelStats {
 
     /// Population standard deviation per channel in 1/16 count, from the exact integer
     /// variance `(n Σv² − (Σv)²) / n²` (no rounding before the square root).
-    pub fn noise_x16(&self) -> [u16; ANALOG_CHANNELS] {
-        let mut out = [0; ANALOG_CHANNELS];
+    pub fn noise_x16(&self) -> [u16; N] {
+        let mut out = [0; N];
         if self.n == 0 {
             return out;
         }
@@ -79,6 +87,31 @@ impl ChannelStats {
         }
         out
     }
+
+    /// Writes the ADC part of `report`: the channels `pins` names (the table the samples were
+    /// pushed in, `pins::ANALOG` or `pins::ANALOG_THREE_LEDS`) each at its report index
+    /// `pd * 3 + led`, the others 0, the LED count they demodulate and the samples taken.
+    pub fn fill_report(&self, pins: &[AnalogPin; N], report: &mut SelftestReport) {
+        let (mean, noise) = (self.mean_x16(), self.noise_x16());
+        report.adc_mean_x16 = [0; SELFTEST_ADC_CHANNELS];
+        report.adc_noise_x16 = [0; SELFTEST_ADC_CHANNELS];
+        let mut leds = 0;
+        for ((pin, m), n) in pins.iter().zip(mean).zip(noise) {
+            // Out of range only for a table the `tests` below reject: skipped, never a panic.
+            if let Some(i) = report_index(pin) {
+                report.adc_mean_x16[i] = m;
+                report.adc_noise_x16[i] = n;
+                leds = leds.max(pin.led + 1);
+            }
+        }
+        report.adc_led_count = leds as u8;
+        report.adc_samples = self.n.min(u32::from(u16::MAX)) as u16;
+    }
+}
+
+/// Where `pin`'s figures go in a `SelftestReport` (`Optical`'s channel order), if anywhere.
+fn report_index(pin: &AnalogPin) -> Option<usize> {
+    (pin.pd < 3 && pin.led < 3).then_some(pin.pd * 3 + pin.led)
 }
 
 /// Floor of the square root (integer Newton iteration; no float on the M4 without FPU).
@@ -98,12 +131,13 @@ fn isqrt(v: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pins::{ANALOG, ANALOG_CHANNELS, ANALOG_THREE_LEDS, THREE_LED_CHANNELS};
 
     #[test]
     fn constant_channels_have_their_level_and_no_noise() {
         let mut s = ChannelStats::new();
         for _ in 0..SAMPLES + 10 {
-            s.push([0, 1, 100, 2048, 4095, 7]);
+            s.push(&[0, 1, 100, 2048, 4095, 7]);
         }
         assert!(s.done());
         assert_eq!(s.samples(), SAMPLES, "stops at SAMPLES");
@@ -117,7 +151,7 @@ mod tests {
         let mut s = ChannelStats::new();
         for i in 0..SAMPLES {
             let v = if i % 2 == 0 { 1000 } else { 1010 };
-            s.push([v; ANALOG_CHANNELS]);
+            s.push(&[v; ANALOG_CHANNELS]);
         }
         assert_eq!(s.mean_x16(), [1005 * 16; ANALOG_CHANNELS]);
         assert_eq!(s.noise_x16(), [5 * 16; ANALOG_CHANNELS]);
@@ -132,7 +166,7 @@ mod tests {
             x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
             let v = 2000 + ((x >> 16) % 9) as u16; // 2000..=2008
             vals.push(f64::from(v));
-            s.push([v; ANALOG_CHANNELS]);
+            s.push(&[v; ANALOG_CHANNELS]);
         }
         let n = vals.len() as f64;
         let mean = vals.iter().sum::<f64>() / n;
@@ -145,6 +179,79 @@ mod tests {
             sd * 16.0
         );
         assert!((f64::from(s.mean_x16()[0]) - mean * 16.0).abs() <= 0.5);
+    }
+
+    /// Channel `i` of `pins` as a level and a ±`i + 1` square wave around it, so that every
+    /// channel's mean and noise differ from every other's.
+    fn distinct_channels<const N: usize>(pins: &[AnalogPin; N]) -> ChannelStats<N> {
+        let mut s = ChannelStats::new();
+        for k in 0..SAMPLES {
+            let raw: [u16; N] = core::array::from_fn(|i| {
+                let level = 100 * (pins[i].pd as u16 * 3 + pins[i].led as u16 + 1);
+                if k % 2 == 0 {
+                    level - (i as u16 + 1)
+                } else {
+                    level + (i as u16 + 1)
+                }
+            });
+            s.push(&raw);
+        }
+        s
+    }
+
+    /// The report index each channel's figures must land at, from the channel names
+    /// (`Optical`'s order A1 A2 A3 B1 B2 B3 C1 C2 C3), independent of `report_index`.
+    fn named_index(pin: &AnalogPin) -> usize {
+        const ORDER: [&str; SELFTEST_ADC_CHANNELS] =
+            ["A1", "A2", "A3", "B1", "B2", "B3", "C1", "C2", "C3"];
+        let name = [["A1", "A2", "A3"], ["B1", "B2", "B3"], ["C1", "C2", "C3"]][pin.pd][pin.led];
+        ORDER.iter().position(|&n| n == name).unwrap()
+    }
+
+    #[test]
+    fn the_nine_channel_image_reports_all_nine_in_place() {
+        let s = distinct_channels(&ANALOG_THREE_LEDS);
+        let mut r = SelftestReport::default();
+        s.fill_report(&ANALOG_THREE_LEDS, &mut r);
+        assert_eq!(r.adc_led_count, 3);
+        assert_eq!(u32::from(r.adc_samples), SAMPLES);
+        let mut seen = [false; SELFTEST_ADC_CHANNELS];
+        for (i, pin) in ANALOG_THREE_LEDS.iter().enumerate() {
+            let at = named_index(pin);
+            assert!(!seen[at], "two channels at report index {at}");
+            seen[at] = true;
+            let level = 100 * (pin.pd * 3 + pin.led + 1) as u16;
+            assert_eq!(r.adc_mean_x16[at], level * 16, "channel {i}");
+            // A square wave of ±(i + 1) counts: σ = i + 1 exactly.
+            assert_eq!(r.adc_noise_x16[at], (i as u16 + 1) * 16, "channel {i}");
+            assert!(r.adc_channel_sampled(at));
+        }
+        assert_eq!(seen, [true; THREE_LED_CHANNELS]);
+    }
+
+    #[test]
+    fn the_six_channel_image_leaves_led3_empty() {
+        let s = distinct_channels(&ANALOG);
+        // Whatever the report held before, the ADC part is the six channels' only.
+        let mut r = SelftestReport {
+            adc_mean_x16: [7; SELFTEST_ADC_CHANNELS],
+            adc_noise_x16: [7; SELFTEST_ADC_CHANNELS],
+            ..SelftestReport::default()
+        };
+        s.fill_report(&ANALOG, &mut r);
+        assert_eq!(r.adc_led_count, 2);
+        for (i, pin) in ANALOG.iter().enumerate() {
+            let at = named_index(pin);
+            assert_eq!(
+                r.adc_mean_x16[at],
+                100 * (pin.pd * 3 + pin.led + 1) as u16 * 16
+            );
+            assert_eq!(r.adc_noise_x16[at], (i as u16 + 1) * 16);
+        }
+        for led3 in [2, 5, 8] {
+            assert_eq!((r.adc_mean_x16[led3], r.adc_noise_x16[led3]), (0, 0));
+            assert!(!r.adc_channel_sampled(led3));
+        }
     }
 
     #[test]

@@ -80,7 +80,7 @@ static LOCK_CORRECTION: Handoff<Correction> = Handoff::new(Correction::None);
 /// The lock's state as PIT0 last published it.
 static LOCK_STATUS: Mutex<Cell<LockStatus>> = Mutex::new(Cell::new(LockStatus::new()));
 /// Raw-sample statistics while a self-test collects them (armed by the main loop, filled by PIT0).
-static ADC_STATS: Mutex<RefCell<Option<ChannelStats>>> = Mutex::new(RefCell::new(None));
+static ADC_STATS: Mutex<RefCell<Option<ChannelStats<CHANNELS>>>> = Mutex::new(RefCell::new(None));
 /// The ADC's conversion timeouts, published by PIT0 after every sample.
 static ADC_TIMEOUTS: AtomicU32 = AtomicU32::new(0);
 
@@ -112,7 +112,7 @@ extern "C" fn PIT0() {
     // has the highest priority). That is the exclusion a critical section would give.
     let cs = unsafe { CriticalSection::new() };
     if let Some(st) = ADC_STATS.borrow(&cs).borrow_mut().as_mut() {
-        st.push(channels::two_led_channels(&raw));
+        st.push(&raw);
     }
     // Time of this sample on the main clock: both count the same bus clock from start.
     let now_us = s.samples * SAMPLE_PERIOD_US;
@@ -162,7 +162,7 @@ impl Teensy {
     /// The ADC's raw statistics over `selftest::SAMPLES` fresh samples (`None` if the sample
     /// interrupt did not deliver them in time), and its timeout count. PIT0 owns the sampler;
     /// it adds every sample to [`ADC_STATS`] while a collection is armed there.
-    fn adc_stats(&mut self) -> (Option<ChannelStats>, u32) {
+    fn adc_stats(&mut self) -> (Option<ChannelStats<CHANNELS>>, u32) {
         cortex_m::interrupt::free(|cs| {
             ADC_STATS.borrow(cs).replace(Some(ChannelStats::new()));
         });
@@ -222,7 +222,7 @@ impl Board<CHANNELS> for Teensy {
         let stats = stats.unwrap_or_default();
         let drv = self.imu.driver();
         let counters = drv.counters();
-        Some(SelftestReport {
+        let mut report = SelftestReport {
             t_us,
             reset_srs: self.reset_srs,
             core_hz: self.clocks.core_hz,
@@ -231,16 +231,17 @@ impl Board<CHANNELS> for Teensy {
             imu_address: drv.address().unwrap_or(0),
             imu_reconfigurations: counters.reconfigurations,
             imu_bus_clears: counters.bus_clears,
-            adc_mean_x16: stats.mean_x16(),
-            adc_noise_x16: stats.noise_x16(),
-            adc_samples: stats.samples() as u16,
             adc_timeouts,
             link: LINK,
             stack_peak_bytes: stack::peak_bytes() as u32,
             stack_capacity_bytes: stack::capacity() as u32,
             firmware_version: [0; 3], // the application fills it
             image_hash: image::hash(),
-        })
+            ..SelftestReport::default() // the ADC figures, filled next
+        };
+        // Every channel the image scans, six or nine.
+        stats.fill_report(&PINS, &mut report);
+        Some(report)
     }
 }
 

@@ -276,7 +276,7 @@ impl RecordingWriter {
             DeviceMsg::Pong(t) => self.put_json(self.ch.pong, seq, rt, rt, t)?,
             // A bring-up answer (`inlock selftest` prints it): kept in the raw channel only,
             // so that recordings keep the same channel set.
-            DeviceMsg::SelftestReport(_) => {}
+            DeviceMsg::SelftestReport(_) | DeviceMsg::SelftestReportV3(_) => {}
         }
         self.frames += 1;
         Ok(())
@@ -407,6 +407,7 @@ pub fn device_time_us(msg: &DeviceMsg) -> Option<u64> {
         DeviceMsg::StatusV2(m) => Some(m.t_us),
         DeviceMsg::Log(m) => Some(m.t_us),
         DeviceMsg::SelftestReport(m) => Some(m.t_us),
+        DeviceMsg::SelftestReportV3(m) => Some(m.t_us),
         DeviceMsg::Hello(_) | DeviceMsg::Pong(_) => None,
     }
 }

@@ -264,7 +264,9 @@ mod main_loop {
         assert!(msgs.iter().any(|m| matches!(m, DeviceMsg::Imu(_))));
     }
 
-    /// A board with a self-test: SimBoard plus a fixed report.
+    /// A board with a self-test: SimBoard plus a fixed report, its ADC figures those of the
+    /// nine-channel image (`pins::ANALOG_THREE_LEDS`), every channel at its own full-scale-ish
+    /// level (the largest figures, the longest frame).
     struct SelftestBoard(SimBoard);
     impl Board for SelftestBoard {
         fn now_us(&mut self) -> u64 {
@@ -277,11 +279,17 @@ mod main_loop {
             self.0.read_imu(t_us)
         }
         fn selftest(&mut self, t_us: u64) -> Option<inlock_wire::SelftestReport> {
-            Some(inlock_wire::SelftestReport {
+            let mut stats = crate::selftest::ChannelStats::new();
+            while !stats.done() {
+                stats.push(&core::array::from_fn(|i| 4000 + i as u16));
+            }
+            let mut report = inlock_wire::SelftestReport {
                 t_us,
                 imu_address: 0x28,
                 ..Default::default()
-            })
+            };
+            stats.fill_report(&crate::pins::ANALOG_THREE_LEDS, &mut report);
+            Some(report)
         }
     }
 
@@ -315,6 +323,12 @@ mod main_loop {
         assert_eq!(reports.len(), 1, "one request, one report");
         assert_eq!(reports[0].firmware_version, FIRMWARE_VERSION);
         assert_eq!(reports[0].imu_address, 0x28);
+        // All nine channels arrive, each with its own level.
+        assert_eq!(reports[0].adc_led_count, 3);
+        let mut levels = reports[0].adc_mean_x16;
+        levels.sort_unstable();
+        let want: [u16; 9] = core::array::from_fn(|i| (4000 + i as u16) * 16);
+        assert_eq!(levels, want);
 
         // A board without a self-test says so in a log line the host recognises.
         let mut board = SimBoard::new();

@@ -410,8 +410,9 @@ pub(crate) mod tests {
 
     #[test]
     fn each_failure_is_flagged() {
+        type Base = fn() -> SelftestReport;
         type Breaks = fn(&mut SelftestReport);
-        let cases: [(fn() -> SelftestReport, Breaks, &str); 9] = [
+        let cases: [(Base, Breaks, &str); 9] = [
             (healthy, |r| r.reset_srs = [0x20, 0], "watchdog"),
             (healthy, |r| r.clock_flags = 0b001, "PLL not locked"),
             (

@@ -4,18 +4,25 @@
 //! image scans (six or nine) while a self-test is collecting; [`ChannelStats::fill_report`] puts
 //! each at its report index. Everything else in the report is read by the board.
 
-use crate::pins::AnalogPin;
+use crate::pins::{ADC_COUNTS, AnalogPin};
 use inlock_wire::{SELFTEST_ADC_CHANNELS, SelftestReport};
 
 /// Samples per channel a self-test collects: 32 ms at 4 kHz, so that the main loop's wait for
 /// them (plus the image hash) stays inside the paper image's 4-slot (60 ms) queue.
 pub const SAMPLES: u32 = 128;
 
+/// Largest raw count the ADC delivers (12-bit conversions).
+const RAW_MAX: u64 = ADC_COUNTS as u64 - 1;
+// The sums of squares fit a u32: the main loop copies the sums out of the sample interrupt's
+// hands inside a critical section, which the sample tick's jitter bound counts, so they are
+// kept as small as the samples allow.
+const _: () = assert!(SAMPLES as u64 * RAW_MAX * RAW_MAX <= u32::MAX as u64);
+
 /// Running sums of raw counts per channel, for `N` channels in the image's sampling order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChannelStats<const N: usize> {
     sum: [u32; N],
-    sum_sq: [u64; N],
+    sum_sq: [u32; N],
     n: u32,
 }
 
@@ -41,8 +48,10 @@ impl<const N: usize> ChannelStats<N> {
             return;
         }
         for (ch, &v) in raw.iter().enumerate() {
-            self.sum[ch] += u32::from(v);
-            self.sum_sq[ch] += u64::from(v) * u64::from(v);
+            // Saturating: a count above 12 bits (none comes) could not wrap the sums.
+            let v = u32::from(v);
+            self.sum[ch] = self.sum[ch].saturating_add(v);
+            self.sum_sq[ch] = self.sum_sq[ch].saturating_add(v.saturating_mul(v));
         }
         self.n += 1;
     }
@@ -80,8 +89,9 @@ impl<const N: usize> ChannelStats<N> {
         let n = u64::from(self.n);
         for ((o, &sum), &sum_sq) in out.iter_mut().zip(&self.sum).zip(&self.sum_sq) {
             let s = u64::from(sum);
-            // n Σv² ≥ (Σv)² (Cauchy–Schwarz); both below 2^52 for n ≤ 2^16 samples of 12 bits.
-            let num = n * sum_sq - s * s;
+            // n Σv² ≥ (Σv)² (Cauchy–Schwarz; saturated sums aside, hence the saturating
+            // subtraction); both below 2^40 for SAMPLES of 12 bits.
+            let num = (n * u64::from(sum_sq)).saturating_sub(s * s);
             // σ·16 = sqrt(256 · num) / n.
             *o = (isqrt(256 * num) / n).min(u64::from(u16::MAX)) as u16;
         }

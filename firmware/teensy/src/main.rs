@@ -170,10 +170,12 @@ impl Teensy {
         let stats = loop {
             watchdog::feed();
             let done = cortex_m::interrupt::free(|cs| {
+                // Tested in place and copied out once: the section stays short.
                 let mut armed = ADC_STATS.borrow(cs).borrow_mut();
-                match *armed {
-                    Some(st) if st.done() => armed.take(),
-                    _ => None,
+                if armed.as_ref().is_some_and(ChannelStats::done) {
+                    armed.take()
+                } else {
+                    None
                 }
             });
             if done.is_some() {

@@ -64,8 +64,10 @@ pub enum DeviceMsg {
     /// One optical frame.
     Optical(Optical),
     /// The estimator's output after an optical frame, protocol version 1 (read, never sent).
+    #[cfg_attr(feature = "device", serde(skip_serializing))]
     EstimateV1(EstimateV1Msg),
     /// Counters and timing of the device, protocol versions 1 and 2 (read, never sent).
+    #[cfg_attr(feature = "device", serde(skip_serializing))]
     StatusV2(StatusV2Msg),
     /// Human-readable text (startup, errors, panics).
     Log(Log),
@@ -73,6 +75,7 @@ pub enum DeviceMsg {
     Pong(u32),
     /// Answer to [`HostMsg::Selftest`], protocol versions 1 to 3: six ADC channels (read, never
     /// sent).
+    #[cfg_attr(feature = "device", serde(skip_serializing))]
     SelftestReportV3(SelftestReportV3Msg),
     /// The estimator's output after an optical frame.
     Estimate(EstimateMsg),

@@ -1,4 +1,7 @@
-//! Encoding, decoding, size bounds and the accumulator, from the outside of the crate.
+//! Encoding, decoding, size bounds and the accumulator, from the outside of the crate. These
+//! encode every variant, as the host's build does; the `device` feature's encoder, which refuses
+//! the read-only ones, is tested in `device_encoder.rs`.
+#![cfg(not(feature = "device"))]
 
 use inlock_wire::*;
 use proptest::prelude::*;

@@ -156,6 +156,14 @@ fn steps() -> Vec<Step> {
             MCU_TARGET,
         ]))
     }));
+    steps.push(Step::new(
+        "inlock-wire with the firmware's `device` feature".to_string(),
+        |_| {
+            // The workspace run builds inlock-wire without it; `tests/device_encoder.rs` checks
+            // that the firmware encodes only what the current protocol sends.
+            sh(cargo().args(["test", "-p", "inlock-wire", "--features", "device"]))
+        },
+    ));
     steps.extend(crate::flash::test_steps());
     steps.extend(crate::mcu_bench::test_steps());
     steps.extend(crate::replay::test_steps());

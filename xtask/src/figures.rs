@@ -67,6 +67,22 @@ const REDUCED_COMPARE: [&str; 8] = [
     "4",
 ];
 
+/// The realistic world's sweep: every height of the goals, both speeds, no occlusion, two seeds.
+const REALISTIC_COMPARE: [&str; 12] = [
+    "--scenario",
+    "data/scenarios/realistic.toml",
+    "--calibration-scenario",
+    "data/scenarios/realistic-calibration.toml",
+    "--heights",
+    "1.5,2.0,3.0",
+    "--speeds",
+    "0.1,0.5",
+    "--occlusion",
+    "0",
+    "--seeds",
+    "2",
+];
+
 fn cargo_with(args: &[&str]) -> Command {
     let mut cmd = cargo();
     cmd.args(args);
@@ -153,6 +169,34 @@ fn sections(full_compare: bool) -> Vec<Section> {
             },
             shown: compare_shown,
             command: cargo_with(&compare),
+            render: Render::JsonLines,
+        },
+        Section {
+            name: "compare-realistic",
+            title: "Full mode against paper mode in the realistic world",
+            about: "The same comparison in the twin's independent optics (datasheet LED and \
+                    photodiode tables, a reflecting room, ambient light; \
+                    `data/scenarios/realistic.toml`), each calibration from its own run in that \
+                    world. `inadequate` counts calibrations the verdict rejected (full mode then \
+                    runs paper mode). Two seeds per cell; the ten-seed cells are in the README.",
+            shown: format!(
+                "cargo run --release -p inlock-sim -- compare --json {}",
+                REALISTIC_COMPARE.join(" ")
+            ),
+            command: {
+                let mut args = vec![
+                    "run",
+                    "--release",
+                    "--quiet",
+                    "-p",
+                    "inlock-sim",
+                    "--",
+                    "compare",
+                    "--json",
+                ];
+                args.extend(REALISTIC_COMPARE);
+                cargo_with(&args)
+            },
             render: Render::JsonLines,
         },
         Section {

@@ -5,6 +5,10 @@
 //! every timestamp is a function of the scenario alone: the same scenario and seed give the same
 //! events, bit for bit.
 //!
+//! Time-multiplexed frames are one slot per LED, the frame's event at its last LED's slot end;
+//! with the firmware beacon's dark slot (`Scenario::dark_slot`) one slot with every LED off
+//! follows before the next frame.
+//!
 //! With `receiver.sample_level` other than `off` the optical frames come from the twin at the
 //! ADC's sample level instead (`crate::samples`): the optics at the robot's pose give each
 //! LED's amplitude at every photodiode (evaluated every [`AMPLITUDE_EVERY`] samples), the
@@ -356,9 +360,17 @@ fn simulate_events(sc: &Scenario, seed: u64, sample_level: bool) -> (SimOutput, 
     let mut events = Vec::new();
     let mut truth = Vec::new();
     let mut saturated = 0u64;
+    // The frame's optical event is due at its last LED's slot end: a dark slot (which ends
+    // each frame, `Scenario::dark_slot`) lies between that event and the next frame's start.
+    let dark_us = if sc.dark_slot() { slot_us } else { 0 };
     // At the sample level the optical events come from elsewhere: never due here.
-    let first_opt = if sample_level { u64::MAX } else { opt_period };
+    let first_opt = if sample_level {
+        u64::MAX
+    } else {
+        opt_period - dark_us
+    };
     let (mut t_imu, mut t_opt, mut t_ref) = (0u64, first_opt, 0u64);
+    let mut last_opt_us = 0u64;
     let mut last_imu_us: Option<u64> = None;
     loop {
         // Next event: smallest time; ties IMU, then optics, then reference.
@@ -388,7 +400,8 @@ fn simulate_events(sc: &Scenario, seed: u64, sample_level: bool) -> (SimOutput, 
             let mut amp = [[0.0f32; MAX_LEDS]; PD_COUNT];
             let mut slot_end = [0u64; 3];
             let full_scale = sc.optics.adc_full_scale_v;
-            chain.advance(opt_period as f64 * 1e-6, &mut optics_rng);
+            chain.advance((t - last_opt_us) as f64 * 1e-6, &mut optics_rng);
+            last_opt_us = t;
             for i in 0..n_led {
                 // Multiplexed: LED i owns slot i of the frame; sampled at the slot's middle.
                 let (end, sample_us) = if sc.optics.multiplexing {

@@ -178,6 +178,13 @@ pub struct BeaconCfg {
     /// Slow drift of that clock error, ppm/s.
     #[serde(default)]
     pub clock_drift_ppm_per_s: f64,
+    /// Whether the time-multiplexed frame ends in a dark slot (every LED off for one slot), as
+    /// the firmware beacon's does (`inlock_fw_logic::beacon::SlotSequence`). Absent: each twin's
+    /// own frame — the slot-level twin the paper's (one slot per LED, no dark slot), the
+    /// sample-level twin the firmware's (its lock needs the dark slot, so `false` is refused
+    /// there). See [`Scenario::dark_slot`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dark_slot: Option<bool>,
 }
 
 impl BeaconCfg {
@@ -754,6 +761,23 @@ impl Scenario {
                 key: key.to_string(),
                 expected,
             })?;
+        if self.beacon.dark_slot == Some(true) && !self.optics.multiplexing {
+            return Err(bad(
+                "beacon.dark_slot",
+                "absent or false with optics.multiplexing = false (frequency division has no \
+                 slots)",
+            ));
+        }
+        if self.beacon.dark_slot == Some(false)
+            && self.optics.multiplexing
+            && self.receiver.sample_level != crate::samples::SampleLevel::Off
+        {
+            return Err(bad(
+                "beacon.dark_slot",
+                "absent or true with receiver.sample_level other than off (the firmware beacon \
+                 sends a dark slot and the slot lock finds the frame start by it)",
+            ));
+        }
         if self.receiver.record_samples
             && self.receiver.sample_level == crate::samples::SampleLevel::Off
         {
@@ -941,10 +965,21 @@ impl Scenario {
     /// Time between optical frames, µs.
     pub fn optical_period_us(&self) -> u64 {
         if self.optics.multiplexing {
-            (self.optics.slot_ms * 1000.0).round() as u64 * self.beacon.leds.len() as u64
+            let slots = self.beacon.leds.len() + usize::from(self.dark_slot());
+            (self.optics.slot_ms * 1000.0).round() as u64 * slots as u64
         } else {
             (1e6 / self.optics.frame_rate_hz).round().max(1.0) as u64
         }
+    }
+
+    /// Whether the beacon's frame has a dark slot after its LEDs' slots (`beacon.dark_slot`;
+    /// absent, only the sample-level twin's has one). Never under frequency division.
+    pub fn dark_slot(&self) -> bool {
+        self.optics.multiplexing
+            && self
+                .beacon
+                .dark_slot
+                .unwrap_or(self.receiver.sample_level != crate::samples::SampleLevel::Off)
     }
 
     /// World positions of the LEDs, m.

@@ -1,7 +1,10 @@
 //! Optical frames from the settled slots of a locked receiver ([`crate::lock_sampler`]): each
 //! LED's amplitude is the mean of its channels over its slot's settled window, stamped with that
-//! window's middle; each channel's dark level is its mean over the slots where its LED is off
-//! (the other LEDs' slots and the dark slot), the demodulator's offset measured directly.
+//! window's middle; each channel's dark level is its mean over the dark slot, where every LED is
+//! off: the demodulator's offset (plus, on the hardware, the rectified noise floor of an unlit
+//! envelope detector, docs/hardware/noise.md). The other LEDs' slots are not dark for a channel:
+//! its band-pass passes part of them (LED1's 15 kHz third harmonic reaches the 17 kHz channel,
+//! `crate::beacon::band_pass_gain`), so their mean would read that leak as an offset.
 //!
 //! The frame's time is the last LED's measurement time, and each LED's entry of
 //! [`AssembledFrame::slot_end_us`] is its measurement time plus half a slot: the wire's
@@ -11,7 +14,7 @@
 //! lie earlier (the window sits late in the slot, after the front end's settling), and a
 //! consumer given those would misplace each LED by that difference.
 
-use crate::beacon::{SLOT_US, SlotSequence};
+use crate::beacon::{SLOT_US, Slot, SlotSequence};
 use crate::envelope::AssembledFrame;
 use crate::pins::{ADC_COUNTS, ADC_VREF_V, ANALOG, ANALOG_CHANNELS, AnalogPin};
 use crate::settled::SettledSlot;
@@ -90,11 +93,12 @@ impl<const N: usize> LockedAssembler<N> {
         if s.slot == 0 {
             self.seen = 0;
         }
+        let dark = self.seq.slot(s.slot) == Slot::Dark;
         for (ch, pin) in self.pins.iter().enumerate() {
             let v = s.mean_counts[ch] * volts_per_count;
             if self.seq.is_on(s.slot, pin.led) {
                 self.amplitude_v[ch] = v;
-            } else {
+            } else if dark {
                 self.dark_sum_v[ch] += v;
                 self.dark_slots[ch] += 1;
             }
@@ -182,10 +186,10 @@ mod tests {
         }
         assert_eq!(a.push(&slot(2, dark, 65_000)), None);
         let d = a.dark_v().expect("dark levels after the dark slot");
-        for (ch, pin) in ANALOG.iter().enumerate() {
-            // Off in the other LED's slot and in the dark slot: the mean of both.
-            let other = if pin.led == 0 { on2[ch] } else { on1[ch] };
-            let want = (other * v + dark[ch] * v) / 2.0;
+        for ch in 0..ANALOG_CHANNELS {
+            // The dark slot's alone: the other LED's slot (where `on1` / `on2` put a leak of
+            // 10 to 24 counts on the unlit channels) is not dark for the channel.
+            let want = dark[ch] * v;
             assert!(
                 (d[ch] - want).abs() <= 1e-6 * want,
                 "ch {ch}: {} vs {want}",
@@ -233,7 +237,7 @@ mod tests {
         assert_eq!(a.push(&slot9(3, 55_000)), None);
         let d = a.dark_v().expect("dark levels after the dark slot");
         for (ch, dv) in d.iter().enumerate() {
-            // Off in the other two LEDs' slots and the dark slot: 20 + ch counts in each.
+            // The dark slot's 20 + ch counts.
             let want = (20.0 + ch as f32) * v;
             assert!((dv - want).abs() <= 1e-6 * want, "ch {ch}: {dv} vs {want}");
         }

@@ -48,6 +48,12 @@ impl DeviceReceiver {
         &self.rx
     }
 
+    /// Each channel's dark level of the last complete locked frame, V, in
+    /// `pins::ANALOG_THREE_LEDS` order (what the status frame reports; `None` before one).
+    pub fn dark_v(&self) -> Option<[f32; CHANNELS]> {
+        self.locked_frames.dark_v()
+    }
+
     /// Feeds one sample: the device's frame, if one ends here, and the slot logic's output
     /// (whose free-running slot the other receivers use too).
     pub fn push(&mut self, s: &Sample) -> (Option<TimedFrame>, Output) {

@@ -275,8 +275,8 @@ fn locks_over_the_frame_and_the_clock_range_and_averages_the_settled_slots() {
                 worst <= 1.0,
                 "phase {p}, {e:e}: amplitude error {worst} of tolerance"
             );
-            // Dark levels from the LED-off slots: the demodulator offset (the other LED's slot
-            // and the dark slot: its settled windows are settled too).
+            // Dark levels from the dark slot: the demodulator offset (its settled window is
+            // settled too).
             let dark = app.dark_v().expect("dark levels once locked");
             for d in dark {
                 let d = f64::from(d);

@@ -299,8 +299,8 @@ pub struct Status {
     pub clock_error_ppm: f32,
     /// True once `dark_v` holds a locked frame's dark levels.
     pub dark_valid: bool,
-    /// Each channel's level in the slots where its LED is off (the demodulator's offset), V,
-    /// in [`Optical`]'s amplitude order; 0 for channels not sampled.
+    /// Each channel's level in the beacon's dark slot, every LED off (the demodulator's
+    /// offset), V, in [`Optical`]'s amplitude order; 0 for channels not sampled.
     pub dark_v: [f32; 9],
 }
 

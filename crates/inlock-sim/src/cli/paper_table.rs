@@ -1,37 +1,25 @@
 //! `inlock-sim paper-table`: calibrate on one run, evaluate paper mode on others, and hold the
 //! standard deviations to the paper's ±30 % band.
 
-use std::path::PathBuf;
-
 use anyhow::{Context, Result};
 use inlock_sim::eval::{self, Metrics};
 use inlock_sim::run::simulate;
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep;
 
-use super::scenario_config;
+use super::{ScenarioArgs, scenario_config};
 
 /// Command-line arguments of `inlock-sim paper-table`.
 #[derive(Debug, clap::Args)]
 pub struct PaperTableArgs {
-    /// Evaluation scenario.
-    #[arg(long, default_value = "data/scenarios/default.toml")]
-    scenario: PathBuf,
-    /// Calibration scenario.
-    #[arg(long, default_value = "data/scenarios/calibration.toml")]
-    calibration_scenario: PathBuf,
+    #[command(flatten)]
+    scenarios: ScenarioArgs,
     /// Seed of the calibration run.
     #[arg(long, default_value_t = 1)]
     cal_seed: u64,
     /// Seeds of the evaluation runs (pooled).
     #[arg(long, value_delimiter = ',', default_value = "2")]
     seeds: Vec<u64>,
-    /// Overrides for both scenarios.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
-    /// Estimator configuration (default: the scenario's).
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -39,12 +27,15 @@ pub struct PaperTableArgs {
 
 pub fn run(a: PaperTableArgs) -> Result<()> {
     let PaperTableArgs {
-        scenario,
-        calibration_scenario,
+        scenarios:
+            ScenarioArgs {
+                scenario,
+                calibration_scenario,
+                set,
+                config,
+            },
         cal_seed,
         seeds,
-        set,
-        config,
         json,
     } = a;
     let cal_sc = Scenario::load(&calibration_scenario, &set)?;

@@ -1,24 +1,17 @@
 //! `inlock-sim sweep`: Monte Carlo over seeds and a matrix of heights, speeds and trajectories,
 //! one row per cell.
 
-use std::path::PathBuf;
-
-use anyhow::{Context, Result};
-use inlock_core::config::Config;
+use anyhow::Result;
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep;
 
-use super::progress;
+use super::{ScenarioArgs, base_config, progress};
 
 /// Command-line arguments of `inlock-sim sweep`.
 #[derive(Debug, clap::Args)]
 pub struct SweepArgs {
-    /// Evaluation scenario.
-    #[arg(long, default_value = "data/scenarios/default.toml")]
-    scenario: PathBuf,
-    /// Calibration scenario (run at each cell's height and speed).
-    #[arg(long, default_value = "data/scenarios/calibration.toml")]
-    calibration_scenario: PathBuf,
+    #[command(flatten)]
+    scenarios: ScenarioArgs,
     /// Heights below the beacon, m.
     #[arg(long, value_delimiter = ',', default_value = "1.5,2.0,2.5,3.0")]
     heights: Vec<f64>,
@@ -34,12 +27,6 @@ pub struct SweepArgs {
     /// Evaluation duration per run, s.
     #[arg(long, default_value_t = 60.0)]
     duration: f64,
-    /// Extra overrides for every cell.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
-    /// Estimator configuration (default: the scenario's).
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
@@ -47,32 +34,22 @@ pub struct SweepArgs {
 
 pub fn run(a: SweepArgs) -> Result<()> {
     let SweepArgs {
-        scenario,
-        calibration_scenario,
+        scenarios:
+            ScenarioArgs {
+                scenario,
+                calibration_scenario,
+                set,
+                config,
+            },
         heights,
         speeds,
         trajectories,
         seeds,
         duration,
-        set,
-        config,
         json,
     } = a;
     let sc = Scenario::load(&scenario, &set)?;
-    let base = match &config {
-        Some(p) => {
-            Config::load(p).with_context(|| format!("loading configuration {}", p.display()))?
-        }
-        None => {
-            let p = sc.resolve(&sc.estimator.config);
-            if sc.estimator.config.is_empty() || !p.exists() {
-                Config::paper_default()
-            } else {
-                Config::load(&p)
-                    .with_context(|| format!("loading configuration {}", p.display()))?
-            }
-        }
-    };
+    let base = base_config(&sc, config.as_deref())?;
     let mut cells = Vec::new();
     for &h in &heights {
         for &v in &speeds {

@@ -13,7 +13,7 @@ use inlock_mcu_bench::{
     full_mode_setup, host_estimates, led_time_offsets, parse_output, run_qemu, tracking_steps,
 };
 use inlock_wire::DeviceMsg;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// Replays a recording's inputs through inlock-core on QEMU's Cortex-M4 and on the host, counts
@@ -167,6 +167,31 @@ fn load(args: &Args) -> Result<Loaded> {
     })
 }
 
+/// QEMU's working directory, where the harness's files are: `--keep`'s (created if missing) or
+/// the temporary `tmp`.
+fn work_dir(args: &Args, tmp: &Path) -> Result<PathBuf> {
+    match &args.keep {
+        Some(d) => {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            Ok(d.clone())
+        }
+        None => Ok(tmp.to_path_buf()),
+    }
+}
+
+/// Runs `--harness` under QEMU in `dir` (named by its absolute path, since its files are
+/// relative to QEMU's working directory) and returns what it printed.
+fn run_harness(args: &Args, dir: &Path) -> Result<String> {
+    let harness = std::fs::canonicalize(&args.harness)
+        .with_context(|| format!("harness ELF {}", args.harness.display()))?;
+    run_qemu(
+        &args.qemu,
+        &harness,
+        dir,
+        Duration::from_secs(args.timeout_s),
+    )
+}
+
 /// `--lock-replay`: the slot lock on recorded samples, QEMU against the host.
 fn lock_replay(args: &Args) -> Result<()> {
     use inlock_mcu_bench::lock_replay::{REPLAY_FILE, host_replay, parse_line, replay_file};
@@ -184,22 +209,12 @@ fn lock_replay(args: &Args) -> Result<()> {
         .with_context(|| format!("{}: no Hello (the beacon's LED count)", path.display()))?;
     let file = replay_file(&rec.adc_samples, leds)
         .with_context(|| format!("{}: raw samples", path.display()))?;
-    let tmp = tempfile::tempdir()?;
-    let dir = args
-        .keep
-        .clone()
-        .unwrap_or_else(|| tmp.path().to_path_buf());
-    std::fs::create_dir_all(&dir)?;
-    std::fs::write(dir.join(REPLAY_FILE), &file)?;
-    // QEMU runs in `dir`: the harness by its absolute path.
-    let harness = std::fs::canonicalize(&args.harness)
-        .with_context(|| format!("harness {}", args.harness.display()))?;
-    let out = run_qemu(
-        &args.qemu,
-        &harness,
-        &dir,
-        Duration::from_secs(args.timeout_s),
-    )?;
+    let tmp = tempfile::tempdir().context("temporary directory for QEMU")?;
+    let dir = work_dir(args, tmp.path())?;
+    let replay_path = dir.join(REPLAY_FILE);
+    std::fs::write(&replay_path, &file)
+        .with_context(|| format!("writing {}", replay_path.display()))?;
+    let out = run_harness(args, &dir)?;
     let mcu = parse_line(&out)?;
     let host = host_replay(&rec.adc_samples, leds)?;
     println!(
@@ -265,13 +280,7 @@ fn main() -> Result<()> {
         bail!("{source} holds no optical frame");
     }
     let tmp = tempfile::tempdir().context("temporary directory for QEMU")?;
-    let dir = match &args.keep {
-        Some(d) => {
-            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-            d.clone()
-        }
-        None => tmp.path().to_path_buf(),
-    };
+    let dir = work_dir(&args, tmp.path())?;
     let input_path = dir.join(INPUT_FILE);
     std::fs::write(&input_path, encode_inputs(&cfg, &cal, &inputs)?)
         .with_context(|| format!("writing {}", input_path.display()))?;
@@ -279,15 +288,7 @@ fn main() -> Result<()> {
         "running {} inputs ({optical} optical frames) of {source} on QEMU mps2-an386 ...",
         inputs.len()
     );
-    // QEMU runs in the temporary directory (the harness's files are relative to it).
-    let harness = std::fs::canonicalize(&args.harness)
-        .with_context(|| format!("harness ELF {}", args.harness.display()))?;
-    let text = run_qemu(
-        &args.qemu,
-        &harness,
-        &dir,
-        Duration::from_secs(args.timeout_s),
-    )?;
+    let text = run_harness(&args, &dir)?;
     let run = parse_output(&text)?;
     let fig = Figures::from_run(&run)?;
     let tracking = tracking_steps(&run);

@@ -104,9 +104,10 @@ pub fn half(x: f32) -> f32 {
 
 /// `a * b`, exactly as IEEE-754 (round to nearest, ties to even) — the same bits as the
 /// hardware or soft-float multiplication — by integer operations inlined at the call site: on
-/// the soft-float Cortex-M4 the library call `__aeabi_fmul` costs ~47 instructions, this fast
-/// path ~30 (one `umull`). Operands that are zero, subnormal, infinite or NaN, and results that
-/// underflow, take the ordinary multiplication (an overflow rounds to infinity here as there).
+/// the soft-float Cortex-M4 this fast path (one `umull`) is shorter than the library call
+/// `__aeabi_fmul` and saves the call (`cargo xtask mcu-bench` measures the steps that use it).
+/// Operands that are zero, subnormal, infinite or NaN, and results that underflow, take the
+/// ordinary multiplication (an overflow rounds to infinity here as there).
 /// Checked bit for bit against the native multiplication in the unit tests.
 #[inline(always)]
 pub fn fmul(a: f32, b: f32) -> f32 {

@@ -47,11 +47,11 @@ pub const STATUS_PERIOD_US: u64 = 1_000_000;
 pub const FIRMWARE_VERSION: [u16; 3] = [0, 1, 0];
 
 /// True in builds whose estimator step can take longer than a slot: feature `full`, whose
-/// multi-start (re-)acquisition frame costs ~12.9 M instructions (~179 ms at 72 MHz, twelve
-/// slots). The main loop then feeds the watchdog before every optical step, returns after a step
-/// that took longer than a slot so that IMU reads, status frames and host commands go on (the
-/// queued frames follow in the next poll), and stamps a late IMU read with the newest passed
-/// deadline. The paper-only build (steps < 1 ms) compiles none of it.
+/// multi-start (re-)acquisition frame takes several slots (its instructions: `cargo xtask
+/// mcu-bench --mode full`). The main loop then feeds the watchdog before every optical step,
+/// returns after a step that took longer than a slot so that IMU reads, status frames and host
+/// commands go on (the queued frames follow in the next poll), and stamps a late IMU read with
+/// the newest passed deadline. The paper-only build (steps < 1 ms) compiles none of it.
 pub const LONG_STEPS: bool = cfg!(feature = "full");
 
 /// Finished slots the sampler interrupt can queue for the main loop (firmware/teensy main.rs).

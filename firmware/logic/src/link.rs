@@ -9,9 +9,9 @@ use inlock_wire::{
 };
 
 /// Receive ring of the UART (firmware/teensy/src/uart.rs), bytes: host frames wait there while
-/// the main loop is in an estimator step, so a whole SetConfig must fit (tested in app.rs; the
-/// full-mode one is 327 B; the protocol's largest possible host frame, `HOST_MAX_FRAME_LEN`, is
-/// 533 B).
+/// the main loop is in an estimator step, so a whole SetConfig must fit (the app's test
+/// `a_full_mode_set_config_fits_the_uart_receive_ring`); the protocol's largest possible host
+/// frame, `HOST_MAX_FRAME_LEN`, is larger.
 pub const RX_RING: usize = 512;
 
 /// Frames out: sequence numbers and counters.

@@ -182,8 +182,8 @@ mod tests {
             Some(10_000),
             "on time: the deadline itself"
         );
-        // 179 ms late (a full-mode acquisition step): 20k..180k passed, 180k is the newest;
-        // the 16 between are skipped and counted exactly as poll() counts them.
+        // 179 ms late (after a long full-mode acquisition step): 20k..180k passed, 180k is the
+        // newest; the 16 between are skipped and counted exactly as poll() counts them.
         assert_eq!(p.poll_latest(189_000), Some(180_000));
         assert_eq!(p.overruns(), 16);
         assert_eq!(p.next_us(), 190_000);

@@ -75,8 +75,10 @@ pub fn init(
     uart.bdl().write(|w| unsafe { w.bits(div.sbr as u8) });
     uart.c4().write(|w| unsafe { w.bits(div.brfa & 0x1F) });
     uart.c1().write(|w| unsafe { w.bits(0) }); // 8 data bits, no parity
-    // Receive FIFO on (8 bytes = 170 µs at 460.8 kBd), so that the ADC interrupt's critical
-    // section (~15 µs) can never overrun the receiver; transmit FIFO off (one TDRE per byte).
+    // Receive FIFO on (8 bytes = 170 µs at 460.8 kBd), so that the sample interrupt, which
+    // preempts this one (its worst case with the ADC: `cargo xtask mcu-bench --lock`), and the
+    // critical sections (`cargo xtask flash --hex-only F.hex`) can never overrun the receiver;
+    // transmit FIFO off (one TDRE per byte).
     // PFIFO may only change while TE and RE are off (C2 = 0 above).
     uart.pfifo().write(|w| unsafe { w.bits(PFIFO_RXFE) });
     uart.cfifo().write(|w| unsafe { w.bits(CFIFO_RXFLUSH) });

@@ -369,9 +369,11 @@ mod long_steps {
     const QUEUE: usize = SLOT_QUEUE;
     /// Sample period, µs.
     const PERIOD_US: u64 = 1_000_000 / SAMPLE_RATE_HZ as u64;
-    /// The demo's multi-start acquisition frame (12.9 M instructions at 72 MHz), µs.
+    /// A multi-start acquisition frame, µs: twelve slots, longer than the demo's at 72 MHz
+    /// (`cargo xtask mcu-bench --mode full` measures it), so that slots queue up behind it.
     const ACQUISITION_US: u64 = 179_000;
-    /// A full-mode tracking frame (~165 k instructions), µs (a multiple of the sample period).
+    /// A full-mode tracking frame, µs (a multiple of the sample period, above the tracking cost
+    /// `cargo xtask mcu-bench --mode full` measures at 72 MHz).
     const TRACKING_US: u64 = 2_250;
 
     #[derive(Default)]
@@ -713,8 +715,8 @@ mod set_config {
 
     #[test]
     fn a_full_mode_set_config_fits_the_uart_receive_ring() {
-        // The UART receive ring: the interrupt fills it while the main loop is in a step (up to
-        // ~179 ms in full mode), so a whole SetConfig must fit (327 B now).
+        // The UART receive ring: the interrupt fills it while the main loop is in a step (a
+        // full-mode acquisition takes several slots), so a whole SetConfig must fit.
         use crate::link::RX_RING;
         let mut full = Config::paper_default();
         full.mode = Mode::Full;

@@ -67,8 +67,18 @@ const REDUCED_COMPARE: [&str; 8] = [
     "4",
 ];
 
+/// The solvers' round-trip test alone (a looser filter picks up other modules' round trips).
+const SOLVER_ROUND_TRIP: &str = "solver::tests::round_trip_heights_headings";
+
 fn cargo_with(args: &[&str]) -> Command {
     let mut cmd = cargo();
+    cmd.args(args);
+    cmd
+}
+
+/// `cargo run --release --quiet -p inlock-sim -- ARGS`: the twin's commands, optimised.
+fn sim_with(args: &[&str]) -> Command {
+    let mut cmd = cargo_with(&["run", "--release", "--quiet", "-p", "inlock-sim", "--"]);
     cmd.args(args);
     cmd
 }
@@ -83,16 +93,7 @@ fn xtask_with(args: &[&str]) -> Command {
 }
 
 fn sections(full_compare: bool) -> Vec<Section> {
-    let mut compare = vec![
-        "run",
-        "--release",
-        "--quiet",
-        "-p",
-        "inlock-sim",
-        "--",
-        "compare",
-        "--json",
-    ];
+    let mut compare = vec!["compare", "--json"];
     if !full_compare {
         compare.extend(REDUCED_COMPARE);
     }
@@ -126,16 +127,7 @@ fn sections(full_compare: bool) -> Vec<Section> {
             about: "Calibrated on one simulated run (seed 1), evaluated on another (seed 2): \
                     errors in metres and radians beside the paper's mean and standard deviation.",
             shown: "cargo run --release -p inlock-sim -- paper-table --json".into(),
-            command: cargo_with(&[
-                "run",
-                "--release",
-                "--quiet",
-                "-p",
-                "inlock-sim",
-                "--",
-                "paper-table",
-                "--json",
-            ]),
+            command: sim_with(&["paper-table", "--json"]),
             render: Render::JsonObject,
         },
         Section {
@@ -152,7 +144,7 @@ fn sections(full_compare: bool) -> Vec<Section> {
                  several minutes of both cores)."
             },
             shown: compare_shown,
-            command: cargo_with(&compare),
+            command: sim_with(&compare),
             render: Render::JsonLines,
         },
         Section {
@@ -189,14 +181,17 @@ fn sections(full_compare: bool) -> Vec<Section> {
             name: "solvers",
             title: "Solvers",
             about: "Noise-free ratios from a grid of poses solved back to the pose: worst errors.",
-            shown: "cargo test -p inlock-core --lib round_trip -- --nocapture".into(),
+            shown: format!(
+                "cargo test -p inlock-core --lib {SOLVER_ROUND_TRIP} -- --exact --nocapture"
+            ),
             command: cargo_with(&[
                 "test",
                 "-p",
                 "inlock-core",
                 "--lib",
-                "round_trip",
+                SOLVER_ROUND_TRIP,
                 "--",
+                "--exact",
                 "--nocapture",
             ]),
             render: Render::Text,
@@ -362,10 +357,48 @@ fn text_block(text: &str) -> String {
     format!("{fence}text\n{}\n{fence}\n", text.trim_end())
 }
 
+/// Printed output without what changes from run to run and measures nothing: libtest's notices
+/// of a slow test (a loaded machine's) and the names of scratch directories under `tmp`.
+fn tidy(text: &str, tmp: &str) -> String {
+    text.lines()
+        .filter(|l| !(l.starts_with("test ") && l.contains(" has been running for over ")))
+        .map(|l| without_scratch_dirs(l, tmp))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `line` with every `TMP/NAME/` (a scratch directory named per run) written `$TMPDIR/…/`.
+fn without_scratch_dirs(line: &str, tmp: &str) -> String {
+    let mut out = String::new();
+    let mut rest = line;
+    while let Some(i) = rest.find(tmp) {
+        out.push_str(&rest[..i]);
+        let after = &rest[i + tmp.len()..];
+        match after.find('/') {
+            Some(j) if !after[..j].contains(char::is_whitespace) => {
+                out.push_str("$TMPDIR/…/");
+                rest = &after[j + 1..];
+            }
+            _ => {
+                out.push_str(tmp);
+                rest = after;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// The machine's temporary directory with a trailing slash, as the commands print it.
+fn temp_prefix() -> String {
+    let tmp = std::env::temp_dir();
+    format!("{}/", tmp.display().to_string().trim_end_matches('/'))
+}
+
 /// The Markdown of one section's output, or the reason it could not be rendered.
 fn render_output(stdout: &str, render: Render) -> Result<String> {
     match render {
-        Render::Text => Ok(text_block(stdout)),
+        Render::Text => Ok(text_block(&tidy(stdout, &temp_prefix()))),
         Render::JsonObject => Ok(object_table(&parse_json(stdout, render)?[0])),
         Render::JsonLines => Ok(lines_table(&parse_json(stdout, render)?)),
     }
@@ -627,6 +660,22 @@ mod tests {
     }
 
     #[test]
+    fn text_output_drops_slow_test_notices_and_scratch_dir_names() {
+        let out = tidy(
+            "test a ... ok\n\
+             test broad_peer_aqua has been running for over 60 seconds\n\
+             02: 53240 quaternions -> /tmp/inlock-core-aqua-10284/02_aqua.csv\n\
+             kept /tmp/plain and /tmp/ alone",
+            "/tmp/",
+        );
+        assert_eq!(
+            out,
+            "test a ... ok\n02: 53240 quaternions -> $TMPDIR/…/02_aqua.csv\n\
+             kept /tmp/plain and /tmp/ alone"
+        );
+    }
+
+    #[test]
     fn text_fence_outgrows_backticks_inside() {
         let out = text_block("a ``` b\n");
         assert!(out.starts_with("````text\n"), "{out}");
@@ -679,6 +728,28 @@ mod tests {
         let err = anyhow::anyhow!("exited with 101");
         let body = failure_body(&err);
         assert!(body.contains("This command failed") && body.contains("exited with 101"));
+    }
+
+    #[test]
+    fn each_section_runs_the_command_it_shows() {
+        for s in sections(false).into_iter().chain(sections(true)) {
+            // The shown command without its environment, `cargo` and `xtask`; the run one
+            // without `--quiet`, which only hides cargo's progress.
+            let shown: Vec<&str> = s
+                .shown
+                .split_whitespace()
+                .skip_while(|w| *w != "cargo")
+                .skip(1)
+                .filter(|w| *w != "xtask")
+                .collect();
+            let run: Vec<String> = s
+                .command
+                .get_args()
+                .map(|a| a.to_string_lossy().into_owned())
+                .filter(|a| a != "--quiet")
+                .collect();
+            assert_eq!(shown, run, "section {}", s.name);
+        }
     }
 
     #[test]

@@ -27,20 +27,14 @@ pub struct PaperTableArgs {
 
 pub fn run(a: PaperTableArgs) -> Result<()> {
     let PaperTableArgs {
-        scenarios:
-            ScenarioArgs {
-                scenario,
-                calibration_scenario,
-                set,
-                config,
-            },
+        scenarios,
         cal_seed,
         seeds,
         json,
     } = a;
-    let cal_sc = Scenario::load(&calibration_scenario, &set)?;
-    let sc = Scenario::load(&scenario, &set)?;
-    let cfg = scenario_config(&sc, config.as_deref())?;
+    let cal_sc = Scenario::load(&scenarios.calibration_scenario, &scenarios.set)?;
+    let sc = Scenario::load(&scenarios.scenario, &scenarios.set)?;
+    let cfg = scenario_config(&sc, scenarios.config.as_deref())?;
     let cal = sweep::calibrate_sim(&cal_sc, cal_seed, "paper-table").context("calibration run")?;
     let mut all = Vec::new();
     let mut skipped = 0;
@@ -57,8 +51,8 @@ pub fn run(a: PaperTableArgs) -> Result<()> {
     } else {
         println!(
             "paper mode: calibrated on {} (seed {cal_seed}), evaluated on {} (seeds {:?})",
-            calibration_scenario.display(),
-            scenario.display(),
+            scenarios.calibration_scenario.display(),
+            scenarios.scenario.display(),
             seeds
         );
         print!("{}", m.table());

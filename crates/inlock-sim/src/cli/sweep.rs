@@ -34,13 +34,7 @@ pub struct SweepArgs {
 
 pub fn run(a: SweepArgs) -> Result<()> {
     let SweepArgs {
-        scenarios:
-            ScenarioArgs {
-                scenario,
-                calibration_scenario,
-                set,
-                config,
-            },
+        scenarios,
         heights,
         speeds,
         trajectories,
@@ -48,13 +42,13 @@ pub fn run(a: SweepArgs) -> Result<()> {
         duration,
         json,
     } = a;
-    let sc = Scenario::load(&scenario, &set)?;
-    let base = base_config(&sc, config.as_deref())?;
+    let sc = Scenario::load(&scenarios.scenario, &scenarios.set)?;
+    let base = base_config(&sc, scenarios.config.as_deref())?;
     let mut cells = Vec::new();
     for &h in &heights {
         for &v in &speeds {
             for t in &trajectories {
-                let mut o = set.clone();
+                let mut o = scenarios.set.clone();
                 o.push(format!("receiver.height_m={h}"));
                 o.push(format!("robot.cruise_speed_m_s={v}"));
                 let mut e = sweep::trajectory_overrides(t).map_err(anyhow::Error::msg)?;
@@ -71,8 +65,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
     let pb = progress((cells.len() * seed_list.len()) as u64, "sweep");
     let t0 = std::time::Instant::now();
     let res = sweep::run_matrix(
-        &scenario,
-        &calibration_scenario,
+        &scenarios.scenario,
+        &scenarios.calibration_scenario,
         &cells,
         &seed_list,
         &base,

@@ -1,24 +1,17 @@
 //! `inlock-sim sweep`: Monte Carlo over seeds and a matrix of heights, speeds and trajectories,
 //! one row per cell.
 
-use std::path::PathBuf;
-
-use anyhow::{Context, Result};
-use inlock_core::config::Config;
+use anyhow::Result;
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep;
 
-use super::progress;
+use super::{ScenarioArgs, base_config, progress};
 
 /// Command-line arguments of `inlock-sim sweep`.
 #[derive(Debug, clap::Args)]
 pub struct SweepArgs {
-    /// Evaluation scenario.
-    #[arg(long, default_value = "data/scenarios/default.toml")]
-    scenario: PathBuf,
-    /// Calibration scenario (run at each cell's height and speed).
-    #[arg(long, default_value = "data/scenarios/calibration.toml")]
-    calibration_scenario: PathBuf,
+    #[command(flatten)]
+    scenarios: ScenarioArgs,
     /// Heights below the beacon, m.
     #[arg(long, value_delimiter = ',', default_value = "1.5,2.0,2.5,3.0")]
     heights: Vec<f64>,
@@ -34,12 +27,6 @@ pub struct SweepArgs {
     /// Evaluation duration per run, s.
     #[arg(long, default_value_t = 60.0)]
     duration: f64,
-    /// Extra overrides for every cell.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
-    /// Estimator configuration (default: the scenario's).
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
@@ -47,37 +34,21 @@ pub struct SweepArgs {
 
 pub fn run(a: SweepArgs) -> Result<()> {
     let SweepArgs {
-        scenario,
-        calibration_scenario,
+        scenarios,
         heights,
         speeds,
         trajectories,
         seeds,
         duration,
-        set,
-        config,
         json,
     } = a;
-    let sc = Scenario::load(&scenario, &set)?;
-    let base = match &config {
-        Some(p) => {
-            Config::load(p).with_context(|| format!("loading configuration {}", p.display()))?
-        }
-        None => {
-            let p = sc.resolve(&sc.estimator.config);
-            if sc.estimator.config.is_empty() || !p.exists() {
-                Config::paper_default()
-            } else {
-                Config::load(&p)
-                    .with_context(|| format!("loading configuration {}", p.display()))?
-            }
-        }
-    };
+    let sc = Scenario::load(&scenarios.scenario, &scenarios.set)?;
+    let base = base_config(&sc, scenarios.config.as_deref())?;
     let mut cells = Vec::new();
     for &h in &heights {
         for &v in &speeds {
             for t in &trajectories {
-                let mut o = set.clone();
+                let mut o = scenarios.set.clone();
                 o.push(format!("receiver.height_m={h}"));
                 o.push(format!("robot.cruise_speed_m_s={v}"));
                 let mut e = sweep::trajectory_overrides(t).map_err(anyhow::Error::msg)?;
@@ -94,8 +65,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
     let pb = progress((cells.len() * seed_list.len()) as u64, "sweep");
     let t0 = std::time::Instant::now();
     let res = sweep::run_matrix(
-        &scenario,
-        &calibration_scenario,
+        &scenarios.scenario,
+        &scenarios.calibration_scenario,
         &cells,
         &seed_list,
         &base,

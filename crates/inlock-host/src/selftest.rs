@@ -545,9 +545,7 @@ pub(crate) mod tests {
             firmware_version: h.firmware_version,
             image_hash: h.image_hash,
         };
-        let got = ask_device(DeviceMsg::SelftestReportV3(old));
-        assert_eq!(got, h);
-        assert_eq!(format_report(&got), format_report(&h));
+        assert_eq!(ask_device(DeviceMsg::SelftestReportV3(old)), h);
     }
 
     #[test]

@@ -87,15 +87,17 @@ fn full_mode_tracks_a_dark_slot_recording() {
     );
     let v = json(&eval);
     assert!(v["frames"].as_u64().expect("frames") > 300, "{v}");
-    // Tracking: centimetres, far from the 20 cm divergence threshold of `compare`.
-    for axis in ["x", "y"] {
+    // Measured on this seeded run: x 1.8 mm, y 5.8 mm, heading 5.2 mrad. The limits give about
+    // three times that, so a change that costs full mode accuracy on this frame fails here,
+    // and stay inside `compare`'s heading goal (0.02 rad).
+    for (axis, limit_m) in [("x", 0.006), ("y", 0.015)] {
         assert!(
-            v[axis]["rmse_m"].as_f64().expect("rmse") < 0.1,
+            v[axis]["rmse_m"].as_f64().expect("rmse") < limit_m,
             "{axis}: {v}"
         );
     }
     assert!(
-        v["heading"]["rmse_rad"].as_f64().expect("heading") < 0.1,
+        v["heading"]["rmse_rad"].as_f64().expect("heading") < 0.015,
         "{v}"
     );
 }

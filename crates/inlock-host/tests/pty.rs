@@ -762,7 +762,6 @@ fn selftest_prints_every_channel_the_device_reports() {
     for want in [
         "A3: level    40.0 counts",
         "B3: level    41.0 counts",
-        "C3: level    42.0 counts",
         "C3: level    42.0 counts (  33.8 mV), noise  2.50 counts rms",
     ] {
         assert!(text.contains(want), "missing {want:?} in\n{text}");

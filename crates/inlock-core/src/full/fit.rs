@@ -167,7 +167,7 @@ impl core::fmt::Display for ModelFitError {
 #[cfg(feature = "std")]
 impl std::error::Error for ModelFitError {}
 
-const NP: usize =
+pub(super) const NP: usize =
     4 * MAX_LEDS + 4 + 2 + MAX_LEDS * PD_COUNT + MAX_LEDS * SPLINE_MAX_COEFFS + SPLINE_MAX_COEFFS;
 
 #[derive(Clone, Copy)]
@@ -178,7 +178,7 @@ struct Layout {
 
 /// Which samples a pass visits (by frame block, see [`HOLDOUT_BLOCK`]).
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Subset {
+pub(super) enum Subset {
     All,
     Train,
     Held,
@@ -266,7 +266,7 @@ fn clear_shape(v: &mut [f64; NP], pattern: bool, response: bool) {
     }
 }
 
-fn pack(p: &ModelParams) -> [f64; NP] {
+pub(super) fn pack(p: &ModelParams) -> [f64; NP] {
     let mut v = [0.0f64; NP];
     for i in 0..MAX_LEDS {
         let l = &p.leds[i];
@@ -334,14 +334,14 @@ fn unpack(v: &[f64; NP], base: &ModelParams) -> ModelParams {
 }
 
 /// Sample geometry precomputed in f64.
-#[derive(Default)]
-struct Geo {
-    pos: [f64; 3],
-    r: [[f64; 3]; 3],
-    normal: [f64; 3],
+#[derive(Default, Clone, Copy)]
+pub(super) struct Geo {
+    pub(super) pos: [f64; 3],
+    pub(super) r: [[f64; 3]; 3],
+    pub(super) normal: [f64; 3],
 }
 
-fn geo(s: &ModelSample) -> Geo {
+pub(super) fn geo(s: &ModelSample) -> Geo {
     let q = [
         f64::from(s.q_wxyz[0]),
         f64::from(s.q_wxyz[1]),
@@ -400,7 +400,13 @@ fn angles(v: &[f64; NP], base: &ModelParams, g: &Geo, j: usize, i: usize) -> (f6
 }
 
 /// Predicted amplitude (with offset) of channel (j, i) for parameter vector `v`.
-fn predict(v: &[f64; NP], base: &ModelParams, g: &Geo, j: usize, i: usize) -> Option<f64> {
+pub(super) fn predict(
+    v: &[f64; NP],
+    base: &ModelParams,
+    g: &Geo,
+    j: usize,
+    i: usize,
+) -> Option<f64> {
     let pd = pd_world(v, base, g, j);
     let led = &base.leds[i];
     let lp = [
@@ -465,13 +471,18 @@ struct Pass {
     scale_n: f64,
 }
 
-struct Noise {
+pub(super) struct Noise {
     rel2: f64,
     abs2: f64,
     cutoff: f64,
 }
 
 impl Noise {
+    /// A noise law `rel² + abs² / V²` and outlier cutoff (normalised residual).
+    pub(super) fn new(rel2: f64, abs2: f64, cutoff: f64) -> Self {
+        Noise { rel2, abs2, cutoff }
+    }
+
     fn weight(&self, vm: f64) -> f64 {
         1.0 / libm::sqrt(self.rel2 + self.abs2 / (vm * vm))
     }
@@ -500,18 +511,18 @@ fn residual(
 }
 
 /// Most channel samples one profiling group holds (3 per LED and photodiode).
-const GROUP_MAX: usize = 2 * PD_COUNT * MAX_LEDS;
+pub(super) const GROUP_MAX: usize = 2 * PD_COUNT * MAX_LEDS;
 
 /// One usable channel of a group: unweighted log residual (after the group's common gain),
 /// weight, and where it came from.
 #[derive(Clone, Copy, Default)]
-struct Entry {
-    r: f64,
+pub(super) struct Entry {
+    pub(super) r: f64,
     w: f64,
-    vm: f64,
-    s: usize,
-    j: usize,
-    i: usize,
+    pub(super) vm: f64,
+    pub(super) s: usize,
+    pub(super) j: usize,
+    pub(super) i: usize,
 }
 
 /// The entries of one group (consecutive samples of one frame). With `o.profile_common_gain`
@@ -519,7 +530,7 @@ struct Entry {
 /// second time without the channels the first pass flagged as outliers). Returns the entries,
 /// their count, `c*` and the number rejected.
 #[allow(clippy::too_many_arguments)]
-fn group_entries(
+pub(super) fn group_entries(
     v: &[f64; NP],
     base: &ModelParams,
     n: usize,
@@ -610,7 +621,7 @@ fn group_entries(
 
 /// Visits the sample groups: runs of consecutive samples with the same `frame` when profiling
 /// the common gain, single samples otherwise.
-fn for_each_group(
+pub(super) fn for_each_group(
     samples: &[ModelSample],
     o: &FitOptions,
     sub: Subset,
@@ -1144,7 +1155,8 @@ fn judge_fit(
         let (theta, phi) = angles(v, init, g, e.j, e.i);
         bins.add(e.i, theta, phi, r, var);
     });
-    judge(measured, source, law.n, &bins, orders)
+    let bias = super::pose_bias::pose_bias(v, init, n, samples, o, noise, measured);
+    judge(measured, source, law.n, &bins, orders, bias)
 }
 
 /// Adds to every channel of each photodiode the one common offset that best fits the
@@ -1392,6 +1404,7 @@ mod retry_tests {
             bins: 12,
             pattern_intervals: pattern,
             response_intervals: response,
+            pose_bias: Default::default(),
         }
     }
 

@@ -19,6 +19,7 @@ pub mod estimator;
 mod fault;
 pub mod fit;
 pub mod model;
+mod pose_bias;
 pub mod real;
 pub mod shape;
 pub mod solve;

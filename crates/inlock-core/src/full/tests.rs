@@ -1098,6 +1098,16 @@ fn verdict_adequate_where_eq1_is_the_world() {
     );
     // Held-out validation adds no shape correction to a world without one.
     assert_eq!((v.pattern_intervals, v.response_intervals), (0, 0), "{v}");
+    // A model without error causes no pose bias: what the estimate shows is its own sampling
+    // noise, about (2 / windows)^¼ = 0.36 of one window's noise (12 mm here), so 4 mm; the
+    // limits are five times that.
+    let b = v.pose_bias;
+    let limit = super::verdict::POSE_BIAS_MAX_M / 2.0;
+    assert!(b.horizontal_m < limit && b.height_m < limit, "{v}");
+    assert!(
+        b.heading_rad < super::verdict::HEADING_BIAS_MAX_RAD / 2.0,
+        "{v}"
+    );
 }
 
 #[test]
@@ -1112,6 +1122,11 @@ fn verdict_inadequate_for_a_gaussian_fitted_to_a_super_gaussian_world() {
     let v = cal.verdict.expect("verdict");
     std::println!("Gaussian model, super-Gaussian world: {v}");
     assert!(!v.adequate, "{v}");
+    // Its structure would cost far more than the goals (over 20 times here).
+    assert!(
+        v.pose_bias.horizontal_m > 5.0 * super::verdict::POSE_BIAS_MAX_M,
+        "{v}"
+    );
     assert!(!cal.usable());
 }
 
@@ -1234,5 +1249,81 @@ fn verdict_adequate_when_the_indirect_light_is_carried() {
                 cal.params.offset_v
             );
         }
+    }
+}
+
+/// The noise-free calibration samples of a figure-eight at 2 m, with the reference poses moved by
+/// `shift` (m, world frame) and turned by `yaw` (rad about the vertical through PD A).
+fn misreferenced_samples(truth: &ModelParams, shift: [f64; 3], yaw: f64) -> Vec<ModelSample> {
+    let tr = Traj {
+        cx: 0.0,
+        cy: 0.0,
+        r: 1.0,
+        per: 30.0,
+        height: 2.0,
+        tilt: 0.02,
+        ramp_m: 0.0,
+    };
+    let rc = RunCfg {
+        seconds: 30.0,
+        optical_hz: 33.0,
+        noise_rel: 0.0,
+        noise_abs: 0.0,
+        gyro_bias_z: 0.0,
+        occlude: None,
+        blackout: None,
+    };
+    let run = simulate(truth, &tr, &rc, 1);
+    let turn = [libm::cos(yaw / 2.0), 0.0, 0.0, libm::sin(yaw / 2.0)];
+    let mut out = Vec::new();
+    let mut it = run.truth.iter();
+    for inp in &run.inputs {
+        if let Input::Optical(f) = inp
+            && let Some((_, tp)) = it.next()
+        {
+            out.push(ModelSample {
+                position_m: core::array::from_fn(|a| (tp.p[a] + shift[a]) as f32),
+                q_wxyz: q32(quat_mul(turn, tp.q)),
+                amplitude_v: f.amplitude_v,
+                frame: out.len() as u32,
+                still: false,
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn pose_bias_recovers_a_misreferenced_pose() {
+    // A reference that is off by a known pose makes the true model's residuals exactly those of
+    // that pose error: the pose bias must find it. Noise-free samples and a negligible noise law,
+    // so nothing is subtracted. Each shift is 5 mm or 5 mrad in size; the least squares is
+    // linear in it, and the second-order terms it leaves (0.5 % of the size at most here) plus
+    // the f32 amplitudes' rounding stay within the 1 % allowed.
+    let truth = true_model(2);
+    let o = drift_options();
+    let noise = super::fit::Noise::new(1e-4, 0.0, f64::INFINITY);
+    let v = super::fit::pack(&truth);
+    let n = truth.leds_used();
+    let tol = 0.01 * 0.005;
+    for (shift, yaw) in [
+        ([0.005, 0.0, 0.0], 0.0),
+        ([0.0, -0.004, 0.003], 0.0),
+        ([0.0; 3], 0.005),
+    ] {
+        let samples = misreferenced_samples(&truth, shift, yaw);
+        let b = super::pose_bias::pose_bias(&v, &truth, n, &samples, &o, &noise, (1e-12, 0.0));
+        let horizontal = libm::hypot(shift[0], shift[1]);
+        std::println!("shift {shift:?}, yaw {yaw}: {b:?}");
+        assert!(b.windows > 20, "{b:?}");
+        assert!(
+            (f64::from(b.horizontal_m) - horizontal).abs() < tol,
+            "{b:?}"
+        );
+        assert!(
+            (f64::from(b.height_m) - shift[2].abs()).abs() < tol,
+            "{b:?}"
+        );
+        assert!((f64::from(b.heading_rad) - yaw).abs() < tol, "{b:?}");
     }
 }

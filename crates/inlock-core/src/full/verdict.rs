@@ -2,15 +2,16 @@
 //! noise measured directly, and their structure versus angle. Host path (f64, no allocation).
 //!
 //! The noise is measured without the model: from pairs of consecutive samples of one channel
-//! both taken while the reference stood still (static dwells, `ModelSample::still`), or, when the run has too few of those,
-//! from consecutive samples of one channel while moving (the pose changes little between two
+//! both taken while the reference stood still (static dwells, `ModelSample::still`), or, when
+//! the run has too few of those, from consecutive samples of one channel while moving (the pose changes little between two
 //! frames, so a model error, a smooth function of the pose, cancels in the difference and the
 //! noise does not). Half the squared difference estimates `var(ln V) = rel² + abs² / V²`.
 //!
 //! A model that fits leaves residuals at that noise, without structure: their means in bins of
 //! the LED's off-axis angle (per LED) and of the photodiodes' incidence angle stay within a few
 //! standard errors. A pattern that is not the fitted one shows as a residual well above the
-//! noise, or as bin means many standard errors off zero.
+//! noise, or as bin means many standard errors off zero. Significant structure is judged by its
+//! harm: the pose bias it causes ([`super::pose_bias`]) against full mode's accuracy goals.
 
 use serde::{Deserialize, Serialize};
 
@@ -23,9 +24,12 @@ pub const RESIDUAL_TO_NOISE_MAX: f32 = 1.5;
 /// A bin mean this many standard errors from zero is structure (never by chance among the
 /// few dozen bins: a normal tail of 6e-7 each)...
 pub const STRUCTURE_Z_MAX: f32 = 5.0;
-/// ...when it is also at least this fraction of one sample's noise (finer structure is too
-/// small to bias the estimator beyond its noise).
-pub const STRUCTURE_MIN_FRACTION: f32 = 0.5;
+/// ...and it makes the model inadequate when the pose bias it causes ([`PoseBias`]) exceeds
+/// what full mode is asked to deliver: 2 cm, the height goal, horizontally or in height...
+pub const POSE_BIAS_MAX_M: f32 = 0.02;
+/// ...or 0.02 rad, the heading goal. A model error that alone costs the goals leaves full mode
+/// nothing to earn them with; a smaller one leaves it room, however many standard errors it is.
+pub const HEADING_BIAS_MAX_RAD: f32 = 0.02;
 /// Fewest sample pairs for a noise measurement from static dwells; with fewer the pairs while
 /// moving are used.
 pub const MIN_STATIC_PAIRS: u32 = 500;
@@ -55,8 +59,8 @@ pub enum VerdictReason {
     Fits,
     /// Residual RMS above [`RESIDUAL_TO_NOISE_MAX`] times the measured noise.
     ResidualsAboveNoise,
-    /// A bin's mean residual beyond [`STRUCTURE_Z_MAX`] standard errors and
-    /// [`STRUCTURE_MIN_FRACTION`] of the noise.
+    /// A bin's mean residual beyond [`STRUCTURE_Z_MAX`] standard errors, and a pose bias from
+    /// the residuals beyond [`POSE_BIAS_MAX_M`] or [`HEADING_BIAS_MAX_RAD`].
     StructureVersusAngle,
     /// No noise could be measured (no consecutive samples of a channel).
     NoiseUnmeasured,
@@ -79,6 +83,23 @@ pub struct AngleBin {
     pub z: f32,
     /// RMS noise of one sample in the bin, `ln V`.
     pub noise_ln: f32,
+}
+
+/// The pose bias a model's residual structure causes ([`super::pose_bias`]), RMS over the
+/// calibration run's windows of about a second.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseBias {
+    /// Horizontal position, m.
+    pub horizontal_m: f32,
+    /// Height, m.
+    pub height_m: f32,
+    /// Heading, rad.
+    pub heading_rad: f32,
+    /// The noise part of one window's horizontal shift, m (what was subtracted).
+    pub noise_horizontal_m: f32,
+    /// Windows measured.
+    pub windows: u32,
 }
 
 /// The verdict on a model calibration, written into the calibration file.
@@ -107,6 +128,9 @@ pub struct ModelVerdict {
     pub pattern_intervals: u8,
     /// Spline intervals of the photodiode response's correction (0: the cosine).
     pub response_intervals: u8,
+    /// The pose bias the residuals' structure causes.
+    #[serde(default)]
+    pub pose_bias: PoseBias,
 }
 
 impl core::fmt::Display for ModelVerdict {
@@ -139,7 +163,7 @@ impl core::fmt::Display for ModelVerdict {
         }
         write!(
             f,
-            " {:.0}-{:.0} deg the most structured of {} angle bins: mean residual {:+.4} = {:.1} standard errors ({:.2} of one sample's noise; limit {} and {})",
+            " {:.0}-{:.0} deg the most structured of {} angle bins: mean residual {:+.4} = {:.1} standard errors ({:.2} of one sample's noise; limit {})",
             b.from_deg,
             b.from_deg + BIN_WIDTH_DEG as f32,
             self.bins,
@@ -151,7 +175,19 @@ impl core::fmt::Display for ModelVerdict {
                 0.0
             },
             STRUCTURE_Z_MAX,
-            STRUCTURE_MIN_FRACTION,
+        )?;
+        let p = &self.pose_bias;
+        write!(
+            f,
+            "; pose bias it causes: {:.1} mm horizontal, {:.1} mm height, {:.1} mrad heading (limits {:.0} mm, {:.0} mrad; {} windows of {} frames, noise {:.1} mm horizontal)",
+            p.horizontal_m * 1e3,
+            p.height_m * 1e3,
+            p.heading_rad * 1e3,
+            POSE_BIAS_MAX_M * 1e3,
+            HEADING_BIAS_MAX_RAD * 1e3,
+            p.windows,
+            super::pose_bias::WINDOW_FRAMES,
+            p.noise_horizontal_m * 1e3,
         )?;
         write!(
             f,
@@ -304,6 +340,7 @@ pub(super) fn judge(
     pairs: u32,
     bins: &Bins,
     orders: (usize, usize),
+    pose_bias: PoseBias,
 ) -> ModelVerdict {
     let ratio = if bins.count > 0 {
         libm::sqrt(bins.chi2 / f64::from(bins.count)) as f32
@@ -311,8 +348,11 @@ pub(super) fn judge(
         0.0
     };
     let (worst, counted) = bins.worst();
-    let structured = worst.z.abs() > STRUCTURE_Z_MAX
-        && worst.mean_ln.abs() > STRUCTURE_MIN_FRACTION * worst.noise_ln;
+    // `!(x <= max)` also holds for NaN.
+    let harmful = !(pose_bias.horizontal_m <= POSE_BIAS_MAX_M
+        && pose_bias.height_m <= POSE_BIAS_MAX_M
+        && pose_bias.heading_rad <= HEADING_BIAS_MAX_RAD);
+    let structured = worst.z.abs() > STRUCTURE_Z_MAX && harmful;
     let reason = if source == NoiseSource::Unmeasured {
         VerdictReason::NoiseUnmeasured
     } else if !(ratio <= RESIDUAL_TO_NOISE_MAX) {
@@ -334,5 +374,85 @@ pub(super) fn judge(
         bins: counted,
         pattern_intervals: orders.0 as u8,
         response_intervals: orders.1 as u8,
+        pose_bias,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Bins holding one LED's residuals: `mean` over 1000 samples of noise `sigma` at 20°.
+    fn bins(mean: f64, sigma: f64) -> Bins {
+        let mut b = Bins::new();
+        for k in 0..1000 {
+            // Alternating ±sigma around the mean: the bin's spread is the noise.
+            let r = mean + if k % 2 == 0 { sigma } else { -sigma };
+            b.add(0, 20f64.to_radians(), 10f64.to_radians(), r, sigma * sigma);
+        }
+        b
+    }
+
+    fn verdict(b: &Bins, bias: PoseBias) -> ModelVerdict {
+        judge(
+            (1e-6, 0.0),
+            NoiseSource::StaticDwells,
+            1000,
+            b,
+            (2, 0),
+            bias,
+        )
+    }
+
+    #[test]
+    fn significant_structure_is_judged_by_the_pose_bias_it_causes() {
+        // Structure of 0.7 of a sample's noise, 22 standard errors: significant.
+        let b = bins(0.7e-3, 1e-3);
+        let small = PoseBias {
+            horizontal_m: 0.005,
+            height_m: 0.01,
+            heading_rad: 0.005,
+            ..PoseBias::default()
+        };
+        let v = verdict(&b, small);
+        assert!(v.worst_bin.z > STRUCTURE_Z_MAX, "{v}");
+        assert!(v.adequate, "{v}");
+        for harm in [
+            PoseBias {
+                horizontal_m: POSE_BIAS_MAX_M * 1.01,
+                ..small
+            },
+            PoseBias {
+                height_m: POSE_BIAS_MAX_M * 1.01,
+                ..small
+            },
+            PoseBias {
+                heading_rad: HEADING_BIAS_MAX_RAD * 1.01,
+                ..small
+            },
+            PoseBias {
+                height_m: f32::NAN,
+                ..small
+            },
+        ] {
+            let v = verdict(&b, harm);
+            assert_eq!(v.reason, VerdictReason::StructureVersusAngle, "{v}");
+            assert!(!v.adequate);
+        }
+    }
+
+    #[test]
+    fn a_pose_bias_without_significant_structure_is_noise() {
+        // A bin mean of 0.1 standard errors: whatever the bias estimate says, no structure.
+        let b = bins(3e-6, 1e-3);
+        let v = verdict(
+            &b,
+            PoseBias {
+                height_m: 1.0,
+                ..PoseBias::default()
+            },
+        );
+        assert!(v.worst_bin.z.abs() < STRUCTURE_Z_MAX, "{v}");
+        assert_eq!(v.reason, VerdictReason::Fits, "{v}");
     }
 }

@@ -479,6 +479,7 @@ pub(super) struct Noise {
 
 impl Noise {
     /// A noise law `rel² + abs² / V²` and outlier cutoff (normalised residual).
+    #[cfg(test)]
     pub(super) fn new(rel2: f64, abs2: f64, cutoff: f64) -> Self {
         Noise { rel2, abs2, cutoff }
     }

@@ -825,9 +825,8 @@ mod tests {
     /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
     /// --scenario data/scenarios/realistic.toml --calibration-scenario
     /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
-    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate and at 3 m
-    /// the height misses its goal at 0.5 m/s (design-notes.md, "Full mode in the realistic
-    /// world"): those cells are not in this test.
+    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate; 3 m has
+    /// its own test below (design-notes.md, "Full mode in the realistic world").
     #[test]
     fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
         let spec = CompareSpec {
@@ -863,6 +862,38 @@ mod tests {
                 "position, heading, height, divergence: {r:?}"
             );
         }
+    }
+
+    /// The realistic world at 3 m and 0.1 m/s, two seeds: both calibrations adequate (their
+    /// structure is significant, but the pose bias it causes is within the goals), and full
+    /// mode meets the position, heading and divergence goals (`inlock-sim compare --scenario
+    /// data/scenarios/realistic.toml --calibration-scenario
+    /// data/scenarios/realistic-calibration.toml --heights 3.0 --speeds 0.1 --occlusion 0
+    /// --seeds 2` prints this cell). The height goal is not asserted: over ten seeds it misses
+    /// by a few per cent, the models' residual error biasing the height.
+    #[test]
+    fn realistic_reduced_sweep_at_3_m_meets_position_and_heading() {
+        let spec = CompareSpec {
+            scenario: workspace_path("data/scenarios/realistic.toml"),
+            calibration_scenario: workspace_path("data/scenarios/realistic-calibration.toml"),
+            cells: vec![CompareCell {
+                height_m: 3.0,
+                speed_m_s: 0.1,
+                occlusion: 0.0,
+            }],
+            seeds: 2,
+            duration_s: 60.0,
+            set: Vec::new(),
+            ignore_verdict: false,
+        };
+        let rows = run_compare(&spec, &Config::paper_default(), &|| {}).expect("compare runs");
+        println!("{}", table(&rows));
+        let r = &rows[0];
+        assert_eq!(r.failed, 0, "calibrations failed: {r:?}");
+        assert_eq!(r.inadequate, 0, "calibrations judged inadequate: {r:?}");
+        assert_eq!(r.full.runs, 2);
+        let [position, heading, _height, divergence] = r.goals_met();
+        assert!(position && heading && divergence, "{r:?}");
     }
 
     #[test]

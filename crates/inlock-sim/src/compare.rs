@@ -821,29 +821,21 @@ mod tests {
         }
     }
 
-    /// The same reduced sweep in the realistic world (real parts, a room, ambient light):
-    /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
-    /// --scenario data/scenarios/realistic.toml --calibration-scenario
-    /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
-    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate; 3 m has
-    /// its own test below (design-notes.md, "Full mode in the realistic world").
-    #[test]
-    fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
+    /// `inlock-sim compare` in the realistic world over `cells` (height m, speed m/s, occlusion),
+    /// two seeds of 60 s: printed, and checked for two runs per cell whose calibrations all
+    /// succeeded and were judged adequate.
+    fn realistic_compare(cells: &[(f64, f64, f64)]) -> Vec<CompareRow> {
         let spec = CompareSpec {
             scenario: workspace_path("data/scenarios/realistic.toml"),
             calibration_scenario: workspace_path("data/scenarios/realistic-calibration.toml"),
-            cells: vec![
-                CompareCell {
-                    height_m: 2.0,
-                    speed_m_s: 0.2,
-                    occlusion: 0.0,
-                },
-                CompareCell {
-                    height_m: 2.0,
-                    speed_m_s: 0.2,
-                    occlusion: 0.1,
-                },
-            ],
+            cells: cells
+                .iter()
+                .map(|&(height_m, speed_m_s, occlusion)| CompareCell {
+                    height_m,
+                    speed_m_s,
+                    occlusion,
+                })
+                .collect(),
             seeds: 2,
             duration_s: 60.0,
             set: Vec::new(),
@@ -855,6 +847,20 @@ mod tests {
             assert_eq!(r.failed, 0, "calibrations failed: {r:?}");
             assert_eq!(r.inadequate, 0, "calibrations judged inadequate: {r:?}");
             assert_eq!(r.full.runs, 2);
+        }
+        rows
+    }
+
+    /// The same reduced sweep in the realistic world (real parts, a room, ambient light):
+    /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
+    /// --scenario data/scenarios/realistic.toml --calibration-scenario
+    /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
+    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate; 3 m has
+    /// its own test below (design-notes.md, "Full mode in the realistic world").
+    #[test]
+    fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
+        let rows = realistic_compare(&[(2.0, 0.2, 0.0), (2.0, 0.2, 0.1)]);
+        for r in &rows {
             assert_eq!(r.full.diverged, 0, "full mode diverged: {r:?}");
             assert_eq!(
                 r.goals_met(),
@@ -873,25 +879,8 @@ mod tests {
     /// by a few per cent, the models' residual error biasing the height.
     #[test]
     fn realistic_reduced_sweep_at_3_m_meets_position_and_heading() {
-        let spec = CompareSpec {
-            scenario: workspace_path("data/scenarios/realistic.toml"),
-            calibration_scenario: workspace_path("data/scenarios/realistic-calibration.toml"),
-            cells: vec![CompareCell {
-                height_m: 3.0,
-                speed_m_s: 0.1,
-                occlusion: 0.0,
-            }],
-            seeds: 2,
-            duration_s: 60.0,
-            set: Vec::new(),
-            ignore_verdict: false,
-        };
-        let rows = run_compare(&spec, &Config::paper_default(), &|| {}).expect("compare runs");
-        println!("{}", table(&rows));
+        let rows = realistic_compare(&[(3.0, 0.1, 0.0)]);
         let r = &rows[0];
-        assert_eq!(r.failed, 0, "calibrations failed: {r:?}");
-        assert_eq!(r.inadequate, 0, "calibrations judged inadequate: {r:?}");
-        assert_eq!(r.full.runs, 2);
         let [position, heading, _height, divergence] = r.goals_met();
         assert!(position && heading && divergence, "{r:?}");
     }

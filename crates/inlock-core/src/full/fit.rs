@@ -341,7 +341,7 @@ pub(super) struct Geo {
     pub(super) normal: [f64; 3],
 }
 
-pub(super) fn geo(s: &ModelSample) -> Geo {
+fn geo(s: &ModelSample) -> Geo {
     let q = [
         f64::from(s.q_wxyz[0]),
         f64::from(s.q_wxyz[1]),
@@ -359,6 +359,15 @@ pub(super) fn geo(s: &ModelSample) -> Geo {
         normal: [r[0][2], r[1][2], r[2][2]],
         r,
     }
+}
+
+/// The geometry of a group's samples ([`for_each_group`]: at most one per LED).
+pub(super) fn group_geos(group: &[ModelSample]) -> [Geo; MAX_LEDS] {
+    let mut geos = [Geo::default(); MAX_LEDS];
+    for (g, smp) in geos.iter_mut().zip(group) {
+        *g = geo(smp);
+    }
+    geos
 }
 
 /// Photodiode j's position in the world frame for parameter vector `v`.
@@ -669,10 +678,7 @@ fn accumulate(
     };
     let mut entries = [Entry::default(); GROUP_MAX];
     for_each_group(samples, o, sub, |group| {
-        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, c, rej) = group_entries(v, base, lay.n, group, &geos, o, noise, &mut entries);
         pass.rejected += rej;
         if k == 0 {
@@ -851,10 +857,7 @@ fn estimate_noise(
     let mut entries = [Entry::default(); GROUP_MAX];
     let _ = &unit;
     for_each_group(samples, o, sub, |group| {
-        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, _, _) = group_entries(v, base, n, group, &geos, o, &nz, &mut entries);
         // Removing the group's mean takes one degree of freedom from its k residuals.
         let dof = if o.profile_common_gain && k > 1 {
@@ -940,10 +943,7 @@ fn held_out_cost(
     let mut cost = 0.0;
     let mut entries = [Entry::default(); GROUP_MAX];
     for_each_group(samples, o, Subset::Held, |group| {
-        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, _, rej) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
         for e in &entries[..k] {
             cost += (e.w * e.r) * (e.w * e.r);
@@ -1067,10 +1067,7 @@ fn visit_inliers(
 ) {
     let mut entries = [Entry::default(); GROUP_MAX];
     for_each_group(samples, o, Subset::All, |group| {
-        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, _, _) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
         let scale = if o.profile_common_gain && k > 1 {
             libm::sqrt(k as f64 / (k as f64 - 1.0))
@@ -1329,10 +1326,7 @@ fn fit_model_at(
     let mut rejected = 0u32;
     let mut entries = [Entry::default(); GROUP_MAX];
     for_each_group(samples, o, Subset::All, |group| {
-        let mut geos = [Geo::default(), Geo::default(), Geo::default()];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, _, rej) = group_entries(&v, init, n, group, &geos, o, &noise, &mut entries);
         rejected += rej;
         for e in &entries[..k] {

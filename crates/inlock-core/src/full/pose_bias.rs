@@ -10,13 +10,12 @@
 //! error causes (`E δ² = bias² + var`).
 
 use super::fit::{
-    Entry, FitOptions, GROUP_MAX, Geo, ModelSample, NP, Noise, Subset, for_each_group, geo,
-    group_entries, predict,
+    Entry, FitOptions, GROUP_MAX, Geo, ModelSample, NP, Noise, Subset, for_each_group,
+    group_entries, group_geos, predict,
 };
 use super::model::ModelParams;
 use super::verdict::PoseBias;
 use crate::linalg::solve_spd;
-use crate::types::MAX_LEDS;
 
 /// Frames per window: about a second at 33 Hz, the order of full mode's memory of the pose (its
 /// position settles within a second of a step).
@@ -148,10 +147,7 @@ pub(super) fn pose_bias(
                 start = Some(frame);
             }
         }
-        let mut geos = [Geo::default(); MAX_LEDS];
-        for (g, smp) in geos.iter_mut().zip(group.iter()) {
-            *g = geo(smp);
-        }
+        let geos = group_geos(group);
         let (k, _, _) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
         let mut rows = [([0.0; 4], 0.0, 0.0); GROUP_MAX];
         let mut m = 0;

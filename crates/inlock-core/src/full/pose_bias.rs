@@ -117,6 +117,8 @@ impl Sums {
             height_m: libm::sqrt(b2(2)) as f32,
             heading_rad: libm::sqrt(b2(3)) as f32,
             noise_horizontal_m: libm::sqrt(var(0) + var(1)) as f32,
+            noise_height_m: libm::sqrt(var(2)) as f32,
+            noise_heading_rad: libm::sqrt(var(3)) as f32,
             windows: self.windows,
         }
     }

@@ -98,6 +98,12 @@ pub struct PoseBias {
     pub heading_rad: f32,
     /// The noise part of one window's horizontal shift, m (what was subtracted).
     pub noise_horizontal_m: f32,
+    /// The noise part of one window's height shift, m.
+    #[serde(default)]
+    pub noise_height_m: f32,
+    /// The noise part of one window's heading shift, rad.
+    #[serde(default)]
+    pub noise_heading_rad: f32,
     /// Windows measured.
     pub windows: u32,
 }
@@ -179,7 +185,7 @@ impl core::fmt::Display for ModelVerdict {
         let p = &self.pose_bias;
         write!(
             f,
-            "; pose bias it causes: {:.1} mm horizontal, {:.1} mm height, {:.1} mrad heading (limits {:.0} mm, {:.0} mrad; {} windows of {} frames, noise {:.1} mm horizontal)",
+            "; pose bias it causes: {:.1} mm horizontal, {:.1} mm height, {:.1} mrad heading (limits {:.0} mm, {:.0} mrad; {} windows of {} frames, noise per window {:.1} mm, {:.1} mm, {:.1} mrad)",
             p.horizontal_m * 1e3,
             p.height_m * 1e3,
             p.heading_rad * 1e3,
@@ -188,6 +194,8 @@ impl core::fmt::Display for ModelVerdict {
             p.windows,
             super::pose_bias::WINDOW_FRAMES,
             p.noise_horizontal_m * 1e3,
+            p.noise_height_m * 1e3,
+            p.noise_heading_rad * 1e3,
         )?;
         write!(
             f,

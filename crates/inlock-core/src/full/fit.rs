@@ -1194,7 +1194,8 @@ fn relearn_pd_offsets(
 /// the residuals (the verdict's [`VerdictReason::StructureVersusAngle`](super::verdict::VerdictReason)),
 /// the richer pattern orders of [`INTERVAL_LADDER`] are fitted afresh in turn and the first the
 /// verdict passes is kept: a held-out cost summed over all angles can miss a knee that a few
-/// degrees' bin shows. The richer fit is judged on its own data like any other; with at most
+/// degrees' bin shows. Residuals above the noise at validated orders get the other orders
+/// ([`retry_other_orders`]). The richer fit is judged on its own data like any other; with at most
 /// `SPLINE_MAX_COEFFS` coefficients per LED against thousands of samples, what it absorbs of
 /// the noise is far below the verdict's limits.
 pub fn fit_model(
@@ -1206,7 +1207,7 @@ pub fn fit_model(
     if !matches!(o.shape_orders, ShapeOrders::Validate) {
         return Ok(cal);
     }
-    Ok(retry_richer_patterns(
+    Ok(retry_other_orders(
         cal,
         |c| c.verdict,
         |pattern, response| {
@@ -1219,23 +1220,42 @@ pub fn fit_model(
     ))
 }
 
-/// [`fit_model`]'s retry: when `first`'s verdict finds structure versus angle, `fit_at` fits
-/// each richer pattern order of [`INTERVAL_LADDER`] (the response order kept) and the first
-/// fit the verdict passes replaces `first`; otherwise `first` stands.
-fn retry_richer_patterns<C>(
+/// [`fit_model`]'s retry, fitting other orders afresh with `fit_at` and keeping the first the
+/// verdict passes (otherwise `first` stands):
+/// - when `first`'s verdict finds structure versus angle: each richer pattern order of
+///   [`INTERVAL_LADDER`], the response order kept;
+/// - when its residuals are above the noise although a shape correction was chosen: every
+///   other order with a pattern correction, from the simplest, the response order kept and
+///   then without a response correction. Validation judges each order by a training fit; the
+///   final fit at the chosen orders can still end in a trap the others avoid (at 3 m, 0.5 m/s,
+///   one calibration's (8, 1) fit left 2.2× the noise, with LED1's offsets at −0.24 V, where
+///   every other order from (1, 0) to (8, 0) was adequate).
+fn retry_other_orders<C>(
     first: C,
     verdict_of: impl Fn(&C) -> Option<ModelVerdict>,
     mut fit_at: impl FnMut(u8, u8) -> Option<C>,
 ) -> C {
-    let Some(v) = verdict_of(&first)
-        .filter(|v| v.reason == super::verdict::VerdictReason::StructureVersusAngle)
-    else {
+    use super::verdict::VerdictReason;
+    let Some(v) = verdict_of(&first) else {
         return first;
     };
-    INTERVAL_LADDER
-        .iter()
-        .filter(|&&k| k > usize::from(v.pattern_intervals))
-        .filter_map(|&k| fit_at(k as u8, v.response_intervals))
+    let (p0, r0) = (v.pattern_intervals, v.response_intervals);
+    let structure = v.reason == VerdictReason::StructureVersusAngle;
+    let residuals = v.reason == VerdictReason::ResidualsAboveNoise && (p0 > 0 || r0 > 0);
+    if !structure && !residuals {
+        return first;
+    }
+    let ladder = || INTERVAL_LADDER.iter().map(|&k| k as u8).filter(|&k| k > 0);
+    let same_response = ladder()
+        .filter(move |&k| !structure || k > p0)
+        .map(move |k| (k, r0));
+    let no_response = ladder()
+        .filter(move |_| residuals && r0 > 0)
+        .map(|k| (k, 0));
+    same_response
+        .chain(no_response)
+        .filter(|&orders| orders != (p0, r0))
+        .filter_map(|(p, r)| fit_at(p, r))
         .find(|alt| verdict_of(alt).is_some_and(|v| v.adequate))
         .unwrap_or(first)
 }
@@ -1407,7 +1427,7 @@ mod retry_tests {
     /// fit; returns the kept fit's pattern order and the orders tried.
     fn retry(first: ModelVerdict, adequate_from: u8) -> (u8, Vec<(u8, u8)>) {
         let mut tried = Vec::new();
-        let kept = retry_richer_patterns(
+        let kept = retry_other_orders(
             Some(first),
             |c| *c,
             |p, r| {
@@ -1440,14 +1460,31 @@ mod retry_tests {
     }
 
     #[test]
+    fn residuals_above_the_noise_try_every_other_order_from_the_simplest() {
+        let top = SPLINE_MAX_INTERVALS as u8;
+        // Every other order fits: the simplest is kept.
+        let (kept, tried) = retry(fit(top, 1, VerdictReason::ResidualsAboveNoise), 1);
+        assert_eq!((kept, tried), (1, std::vec![(1, 1)]));
+        // Nothing fits: the response order kept, then without a response correction; the
+        // chosen orders themselves are not fitted again, and the first fit stands.
+        let (kept, tried) = retry(fit(4, 1, VerdictReason::ResidualsAboveNoise), u8::MAX);
+        assert_eq!(kept, 4);
+        assert_eq!(
+            tried,
+            [(1, 1), (2, 1), (top, 1), (1, 0), (2, 0), (4, 0), (top, 0)]
+        );
+    }
+
+    #[test]
     fn other_verdicts_are_not_retried() {
-        for reason in [
-            VerdictReason::Fits,
-            VerdictReason::ResidualsAboveNoise,
-            VerdictReason::NoiseUnmeasured,
+        for (first, reason) in [
+            ((1, 0), VerdictReason::Fits),
+            ((1, 0), VerdictReason::NoiseUnmeasured),
+            // No shape correction chosen: the Gaussian and the cosine are what was asked for.
+            ((0, 0), VerdictReason::ResidualsAboveNoise),
         ] {
-            let (kept, tried) = retry(fit(1, 0, reason), 0);
-            assert_eq!((kept, tried.len()), (1, 0), "{reason:?}");
+            let (kept, tried) = retry(fit(first.0, first.1, reason), 0);
+            assert_eq!((kept, tried.len()), (first.0, 0), "{reason:?}");
         }
     }
 }

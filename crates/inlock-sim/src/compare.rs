@@ -870,19 +870,21 @@ mod tests {
         }
     }
 
-    /// The realistic world at 3 m and 0.1 m/s, two seeds: both calibrations adequate (their
-    /// structure is significant, but the pose bias it causes is within the goals), and full
-    /// mode meets the position, heading and divergence goals (`inlock-sim compare --scenario
-    /// data/scenarios/realistic.toml --calibration-scenario
-    /// data/scenarios/realistic-calibration.toml --heights 3.0 --speeds 0.1 --occlusion 0
-    /// --seeds 2` prints this cell). The height goal is not asserted: over ten seeds it misses
-    /// by a few per cent, the models' residual error biasing the height.
+    /// The realistic world at 3 m and 0.1 and 0.5 m/s, two seeds: every calibration adequate
+    /// (their structure is significant, but the pose bias it causes is within the goals), and
+    /// full mode meets the position, heading and divergence goals (`inlock-sim compare
+    /// --scenario data/scenarios/realistic.toml --calibration-scenario
+    /// data/scenarios/realistic-calibration.toml --heights 3.0 --speeds 0.1,0.5 --occlusion 0
+    /// --seeds 2` prints these cells). The height goal is not asserted: at 0.1 m/s over ten
+    /// seeds it misses by a few per cent, the models' residual error biasing the height, and
+    /// at 0.5 m/s two seeds leave 2.3 cm where ten give 1.7.
     #[test]
     fn realistic_reduced_sweep_at_3_m_meets_position_and_heading() {
-        let rows = realistic_compare(&[(3.0, 0.1, 0.0)]);
-        let r = &rows[0];
-        let [position, heading, _height, divergence] = r.goals_met();
-        assert!(position && heading && divergence, "{r:?}");
+        let rows = realistic_compare(&[(3.0, 0.1, 0.0), (3.0, 0.5, 0.0)]);
+        for r in &rows {
+            let [position, heading, _height, divergence] = r.goals_met();
+            assert!(position && heading && divergence, "{r:?}");
+        }
     }
 
     #[test]

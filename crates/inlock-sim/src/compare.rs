@@ -855,8 +855,8 @@ mod tests {
     /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
     /// --scenario data/scenarios/realistic.toml --calibration-scenario
     /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
-    /// --seeds 2` prints these cells). At 1.5 m the calibration is judged inadequate; 3 m has
-    /// its own test below (design-notes.md, "Full mode in the realistic world").
+    /// --seeds 2` prints these cells). 3 m has its own test below; 1.5 m misses heading and
+    /// height at 0.1 m/s (design-notes.md, "Full mode in the realistic world").
     #[test]
     fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
         let rows = realistic_compare(&[(2.0, 0.2, 0.0), (2.0, 0.2, 0.1)]);

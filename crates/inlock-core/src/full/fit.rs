@@ -362,7 +362,7 @@ fn geo(s: &ModelSample) -> Geo {
 }
 
 /// The geometry of a group's samples ([`for_each_group`]: at most one per LED).
-pub(super) fn group_geos(group: &[ModelSample]) -> [Geo; MAX_LEDS] {
+fn group_geos(group: &[ModelSample]) -> [Geo; MAX_LEDS] {
     let mut geos = [Geo::default(); MAX_LEDS];
     for (g, smp) in geos.iter_mut().zip(group) {
         *g = geo(smp);
@@ -540,7 +540,7 @@ pub(super) struct Entry {
 /// second time without the channels the first pass flagged as outliers). Returns the entries,
 /// their count, `c*` and the number rejected.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn group_entries(
+fn group_entries(
     v: &[f64; NP],
     base: &ModelParams,
     n: usize,
@@ -631,7 +631,7 @@ pub(super) fn group_entries(
 
 /// Visits the sample groups: runs of consecutive samples with the same `frame` when profiling
 /// the common gain, single samples otherwise.
-pub(super) fn for_each_group(
+fn for_each_group(
     samples: &[ModelSample],
     o: &FitOptions,
     sub: Subset,
@@ -941,15 +941,21 @@ fn held_out_cost(
     noise: &Noise,
 ) -> f64 {
     let mut cost = 0.0;
-    let mut entries = [Entry::default(); GROUP_MAX];
-    for_each_group(samples, o, Subset::Held, |group| {
-        let geos = group_geos(group);
-        let (k, _, rej) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
-        for e in &entries[..k] {
-            cost += (e.w * e.r) * (e.w * e.r);
-        }
-        cost += f64::from(rej) * noise.cutoff * noise.cutoff;
-    });
+    visit_inlier_groups(
+        v,
+        init,
+        n,
+        samples,
+        o,
+        noise,
+        Subset::Held,
+        &mut |_, _, entries, rej| {
+            for e in entries {
+                cost += (e.w * e.r) * (e.w * e.r);
+            }
+            cost += f64::from(rej) * noise.cutoff * noise.cutoff;
+        },
+    );
     cost
 }
 
@@ -1054,6 +1060,27 @@ fn select_orders(
     Ok(orders)
 }
 
+/// Visits the groups of `sub` ([`for_each_group`]) with their samples' geometry, the inlier
+/// entries of the fit `v` ([`group_entries`]) and the number of channels rejected.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn visit_inlier_groups(
+    v: &[f64; NP],
+    init: &ModelParams,
+    n: usize,
+    samples: &[ModelSample],
+    o: &FitOptions,
+    noise: &Noise,
+    sub: Subset,
+    f: &mut dyn FnMut(&[ModelSample], &[Geo; MAX_LEDS], &[Entry], u32),
+) {
+    let mut entries = [Entry::default(); GROUP_MAX];
+    for_each_group(samples, o, sub, |group| {
+        let geos = group_geos(group);
+        let (k, _, rejected) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
+        f(group, &geos, &entries[..k], rejected);
+    });
+}
+
 /// Visits the inliers of the fit `v` with their residual scaled for the degree of freedom their
 /// frame's common gain took.
 fn visit_inliers(
@@ -1065,19 +1092,26 @@ fn visit_inliers(
     noise: &Noise,
     f: &mut dyn FnMut(&ModelSample, &Geo, &Entry, f64),
 ) {
-    let mut entries = [Entry::default(); GROUP_MAX];
-    for_each_group(samples, o, Subset::All, |group| {
-        let geos = group_geos(group);
-        let (k, _, _) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
-        let scale = if o.profile_common_gain && k > 1 {
-            libm::sqrt(k as f64 / (k as f64 - 1.0))
-        } else {
-            1.0
-        };
-        for e in &entries[..k] {
-            f(&group[e.s], &geos[e.s], e, e.r * scale);
-        }
-    });
+    visit_inlier_groups(
+        v,
+        init,
+        n,
+        samples,
+        o,
+        noise,
+        Subset::All,
+        &mut |group, geos, entries, _| {
+            let k = entries.len();
+            let scale = if o.profile_common_gain && k > 1 {
+                libm::sqrt(k as f64 / (k as f64 - 1.0))
+            } else {
+                1.0
+            };
+            for e in entries {
+                f(&group[e.s], &geos[e.s], e, e.r * scale);
+            }
+        },
+    );
 }
 
 /// The noise law measured from pairs of consecutive samples of one channel (static pairs when
@@ -1129,6 +1163,11 @@ fn measure_noise(
     (moving, source)
 }
 
+/// The variance of `ln V` at amplitude `vm` under the noise law `(rel², abs²)`.
+pub(super) fn variance_ln(law: (f64, f64), vm: f64) -> f64 {
+    (law.0 + law.1 / (vm * vm)).max(1e-12)
+}
+
 /// The verdict on fitted parameters `v` ([`super::verdict`]): the noise measured from pairs of
 /// consecutive samples of one channel (static ones when there are enough), then the inliers'
 /// residuals against it, overall and in angle bins.
@@ -1149,7 +1188,7 @@ fn judge_fit(
     // Pass 2: residuals against the measured noise.
     let mut bins = Bins::new();
     visit(&mut |_, g, e, r| {
-        let var = (measured.0 + measured.1 / (e.vm * e.vm)).max(1e-12);
+        let var = variance_ln(measured, e.vm);
         let (theta, phi) = angles(v, init, g, e.j, e.i);
         bins.add(e.i, theta, phi, r, var);
     });
@@ -1344,19 +1383,25 @@ fn fit_model_at(
     let mut cnt = [[0u32; MAX_LEDS]; PD_COUNT];
     let mut used = 0u32;
     let mut rejected = 0u32;
-    let mut entries = [Entry::default(); GROUP_MAX];
-    for_each_group(samples, o, Subset::All, |group| {
-        let geos = group_geos(group);
-        let (k, _, rej) = group_entries(&v, init, n, group, &geos, o, &noise, &mut entries);
-        rejected += rej;
-        for e in &entries[..k] {
-            sum_ln[e.j][e.i] += e.r * e.r;
-            let dv = e.vm * (1.0 - libm::exp(-e.r));
-            sum_v[e.j][e.i] += dv * dv;
-            cnt[e.j][e.i] += 1;
-            used += 1;
-        }
-    });
+    visit_inlier_groups(
+        &v,
+        init,
+        n,
+        samples,
+        o,
+        &noise,
+        Subset::All,
+        &mut |_, _, entries, rej| {
+            rejected += rej;
+            for e in entries {
+                sum_ln[e.j][e.i] += e.r * e.r;
+                let dv = e.vm * (1.0 - libm::exp(-e.r));
+                sum_v[e.j][e.i] += dv * dv;
+                cnt[e.j][e.i] += 1;
+                used += 1;
+            }
+        },
+    );
     let mut cal = ModelCalibration::nominal(params);
     cal.noise_rel = libm::sqrt(noise.rel2) as f32;
     cal.noise_abs_v = libm::sqrt(noise.abs2) as f32;

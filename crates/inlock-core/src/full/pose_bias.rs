@@ -10,8 +10,8 @@
 //! error causes (`E δ² = bias² + var`).
 
 use super::fit::{
-    Entry, FitOptions, GROUP_MAX, Geo, ModelSample, NP, Noise, Subset, for_each_group,
-    group_entries, group_geos, predict,
+    Entry, FitOptions, GROUP_MAX, Geo, ModelSample, NP, Noise, Subset, predict, variance_ln,
+    visit_inlier_groups,
 };
 use super::model::ModelParams;
 use super::verdict::PoseBias;
@@ -138,58 +138,63 @@ pub(super) fn pose_bias(
     let mut sums = Sums::default();
     let mut window = Window::default();
     let mut start: Option<u32> = None;
-    let mut entries = [Entry::default(); GROUP_MAX];
-    for_each_group(samples, o, Subset::All, |group| {
-        let frame = group[0].frame;
-        match start {
-            Some(s) if frame >= s && frame - s < WINDOW_FRAMES => {}
-            _ => {
-                sums.close(&window);
-                window = Window::default();
-                start = Some(frame);
+    let mut rows = [([0.0; 4], 0.0, 0.0); GROUP_MAX];
+    visit_inlier_groups(
+        v,
+        init,
+        n,
+        samples,
+        o,
+        noise,
+        Subset::All,
+        &mut |group, geos, entries, _| {
+            let frame = group[0].frame;
+            match start {
+                Some(s) if frame >= s && frame - s < WINDOW_FRAMES => {}
+                _ => {
+                    sums.close(&window);
+                    window = Window::default();
+                    start = Some(frame);
+                }
             }
-        }
-        let geos = group_geos(group);
-        let (k, _, _) = group_entries(v, init, n, group, &geos, o, noise, &mut entries);
-        let mut rows = [([0.0; 4], 0.0, 0.0); GROUP_MAX];
-        let mut m = 0;
-        for e in &entries[..k] {
-            if let Some(h) = gradient(v, init, &geos[e.s], e) {
-                let var = (measured.0 + measured.1 / (e.vm * e.vm)).max(1e-12);
-                rows[m] = (h, e.r, 1.0 / var);
-                m += 1;
+            let mut m = 0;
+            for e in entries {
+                if let Some(h) = gradient(v, init, &geos[e.s], e) {
+                    rows[m] = (h, e.r, 1.0 / variance_ln(measured, e.vm));
+                    m += 1;
+                }
             }
-        }
-        if m < 2 {
-            return;
-        }
-        if o.profile_common_gain {
-            // The frame's common gain is free: only deviations from its weighted mean inform.
-            let (mut hm, mut rm, mut wsum) = ([0.0; 4], 0.0, 0.0);
+            if m < 2 {
+                return;
+            }
+            if o.profile_common_gain {
+                // The frame's common gain is free: only deviations from its weighted mean inform.
+                let (mut hm, mut rm, mut wsum) = ([0.0; 4], 0.0, 0.0);
+                for (h, r, w) in &rows[..m] {
+                    for t in 0..4 {
+                        hm[t] += w * h[t];
+                    }
+                    rm += w * r;
+                    wsum += w;
+                }
+                for (h, r, _) in rows[..m].iter_mut() {
+                    for t in 0..4 {
+                        h[t] -= hm[t] / wsum;
+                    }
+                    *r -= rm / wsum;
+                }
+            }
             for (h, r, w) in &rows[..m] {
-                for t in 0..4 {
-                    hm[t] += w * h[t];
+                for p in 0..4 {
+                    for q in 0..4 {
+                        window.a[p][q] += w * h[p] * h[q];
+                    }
+                    window.b[p] += w * h[p] * r;
                 }
-                rm += w * r;
-                wsum += w;
+                window.rows += 1;
             }
-            for (h, r, _) in rows[..m].iter_mut() {
-                for t in 0..4 {
-                    h[t] -= hm[t] / wsum;
-                }
-                *r -= rm / wsum;
-            }
-        }
-        for (h, r, w) in &rows[..m] {
-            for p in 0..4 {
-                for q in 0..4 {
-                    window.a[p][q] += w * h[p] * h[q];
-                }
-                window.b[p] += w * h[p] * r;
-            }
-            window.rows += 1;
-        }
-    });
+        },
+    );
     sums.close(&window);
     sums.bias()
 }

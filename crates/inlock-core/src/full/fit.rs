@@ -1266,9 +1266,8 @@ pub fn fit_model(
 /// - when its residuals are above the noise although a shape correction was chosen: every
 ///   other order with a pattern correction, from the simplest, the response order kept and
 ///   then without a response correction. Validation judges each order by a training fit; the
-///   final fit at the chosen orders can still end in a trap the others avoid (at 3 m, 0.5 m/s,
-///   one calibration's (8, 1) fit left 2.2× the noise, with LED1's offsets at −0.24 V, where
-///   every other order from (1, 0) to (8, 0) was adequate).
+///   final fit at the chosen orders can still end in a trap the others avoid
+///   (`docs/design-notes.md`, "3 m at 0.5 m/s").
 fn retry_other_orders<C>(
     first: C,
     verdict_of: impl Fn(&C) -> Option<ModelVerdict>,
@@ -1288,8 +1287,10 @@ fn retry_other_orders<C>(
     let same_response = ladder()
         .filter(move |&k| !structure || k > p0)
         .map(move |k| (k, r0));
-    let no_response = ladder()
-        .filter(move |_| residuals && r0 > 0)
+    let no_response = (residuals && r0 > 0)
+        .then(ladder)
+        .into_iter()
+        .flatten()
         .map(|k| (k, 0));
     same_response
         .chain(no_response)

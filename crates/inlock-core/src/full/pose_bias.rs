@@ -74,28 +74,32 @@ struct Sums {
     windows: u32,
 }
 
+/// Fewest channel rows for a window to count: twice the four unknowns.
+const MIN_WINDOW_ROWS: u32 = 8;
+
 impl Sums {
     fn close(&mut self, w: &Window) {
-        if w.rows < 8 {
+        if w.rows < MIN_WINDOW_ROWS {
             return;
         }
-        let Some(shift) = solve_spd(&w.a, &w.b, 0.0) else {
-            return;
-        };
-        let mut var = [0.0; 4];
-        for (k, vk) in var.iter_mut().enumerate() {
+        // The inverse of the normal matrix, column by column: its diagonal is the shift's
+        // noise variance, and the shift is `A⁻¹ b`.
+        let mut inverse = [[0.0; 4]; 4];
+        for (k, col) in inverse.iter_mut().enumerate() {
             let mut unit = [0.0; 4];
             unit[k] = 1.0;
-            let Some(col) = solve_spd(&w.a, &unit, 0.0) else {
+            let Some(c) = solve_spd(&w.a, &unit, 0.0) else {
                 return;
             };
-            *vk = col[k];
+            *col = c;
         }
-        for k in 0..4 {
-            if !(var[k] > 0.0) {
-                return;
-            }
+        let var: [f64; 4] = core::array::from_fn(|k| inverse[k][k]);
+        if !var.iter().all(|v| *v > 0.0) {
+            return;
         }
+        // `A⁻¹` is symmetric: its k-th column is its k-th row.
+        let shift: [f64; 4] =
+            core::array::from_fn(|k| (0..4).map(|t| inverse[k][t] * w.b[t]).sum());
         // Weighted by each window's information: a window that barely sees a component (its
         // variance large) says little about that component's bias, and the estimator, which
         // then leans on its motion model, does not follow it there either.

@@ -1060,6 +1060,11 @@ fn select_orders(
     Ok(orders)
 }
 
+/// A visitor of [`visit_inlier_groups`]: a group's samples, their geometry, the inlier entries
+/// and the number of channels rejected.
+pub(super) type InlierGroupVisitor<'a> =
+    dyn FnMut(&[ModelSample], &[Geo; MAX_LEDS], &[Entry], u32) + 'a;
+
 /// Visits the groups of `sub` ([`for_each_group`]) with their samples' geometry, the inlier
 /// entries of the fit `v` ([`group_entries`]) and the number of channels rejected.
 #[allow(clippy::too_many_arguments)]
@@ -1071,7 +1076,7 @@ pub(super) fn visit_inlier_groups(
     o: &FitOptions,
     noise: &Noise,
     sub: Subset,
-    f: &mut dyn FnMut(&[ModelSample], &[Geo; MAX_LEDS], &[Entry], u32),
+    f: &mut InlierGroupVisitor<'_>,
 ) {
     let mut entries = [Entry::default(); GROUP_MAX];
     for_each_group(samples, o, sub, |group| {

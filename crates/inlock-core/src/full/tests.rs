@@ -84,6 +84,20 @@ struct Run {
     truth: Vec<(u64, TruePose)>,
 }
 
+impl Run {
+    /// Each optical frame with its truth: time, µs, pose and amplitudes.
+    fn optical_frames(&self) -> impl Iterator<Item = (u64, &TruePose, &OpticalFrame)> {
+        let frames = self.inputs.iter().filter_map(|inp| match inp {
+            Input::Optical(f) => Some(f),
+            _ => None,
+        });
+        self.truth
+            .iter()
+            .zip(frames)
+            .map(|((t_us, tp), f)| (*t_us, tp, f))
+    }
+}
+
 #[derive(Clone, Copy)]
 struct RunCfg {
     seconds: f64,
@@ -215,30 +229,25 @@ fn calibration_samples(truth: &ModelParams, seed: u64) -> Vec<ModelSample> {
             blackout: None,
         };
         let run = simulate(truth, &tr, &rc, seed + k as u64);
-        let mut it = run.truth.iter();
-        for inp in &run.inputs {
-            if let Input::Optical(f) = inp
-                && let Some((t_us, tp)) = it.next()
-            {
-                // A common-mode beacon gain drift (LED power), ±5 % over 17 s, which the fit
-                // must separate from the geometry.
-                let t_s = *t_us as f64 * 1e-6 + 100.0 * k as f64;
-                let gain = 1.0 + 0.05 * libm::sin(2.0 * core::f64::consts::PI * t_s / 17.0);
-                let mut amp = f.amplitude_v;
-                for v in amp.iter_mut().flatten() {
-                    // Clipped values stay clipped (the twin clips before this drift is applied).
-                    if *v < 3.29 {
-                        *v = ((f64::from(*v) * gain) as f32).min(3.3);
-                    }
+        for (t_us, tp, f) in run.optical_frames() {
+            // A common-mode beacon gain drift (LED power), ±5 % over 17 s, which the fit
+            // must separate from the geometry.
+            let t_s = t_us as f64 * 1e-6 + 100.0 * k as f64;
+            let gain = 1.0 + 0.05 * libm::sin(2.0 * core::f64::consts::PI * t_s / 17.0);
+            let mut amp = f.amplitude_v;
+            for v in amp.iter_mut().flatten() {
+                // Clipped values stay clipped (the twin clips before this drift is applied).
+                if *v < 3.29 {
+                    *v = ((f64::from(*v) * gain) as f32).min(3.3);
                 }
-                out.push(ModelSample {
-                    position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
-                    q_wxyz: q32(tp.q),
-                    amplitude_v: amp,
-                    frame: out.len() as u32,
-                    still: false,
-                });
             }
+            out.push(ModelSample {
+                position_m: [tp.p[0] as f32, tp.p[1] as f32, tp.p[2] as f32],
+                q_wxyz: q32(tp.q),
+                amplitude_v: amp,
+                frame: out.len() as u32,
+                still: false,
+            });
         }
     }
     out
@@ -1275,22 +1284,16 @@ fn misreferenced_samples(truth: &ModelParams, shift: [f64; 3], yaw: f64) -> Vec<
     };
     let run = simulate(truth, &tr, &rc, 1);
     let turn = [libm::cos(yaw / 2.0), 0.0, 0.0, libm::sin(yaw / 2.0)];
-    let mut out = Vec::new();
-    let mut it = run.truth.iter();
-    for inp in &run.inputs {
-        if let Input::Optical(f) = inp
-            && let Some((_, tp)) = it.next()
-        {
-            out.push(ModelSample {
-                position_m: core::array::from_fn(|a| (tp.p[a] + shift[a]) as f32),
-                q_wxyz: q32(quat_mul(turn, tp.q)),
-                amplitude_v: f.amplitude_v,
-                frame: out.len() as u32,
-                still: false,
-            });
-        }
-    }
-    out
+    run.optical_frames()
+        .enumerate()
+        .map(|(frame, (_, tp, f))| ModelSample {
+            position_m: core::array::from_fn(|a| (tp.p[a] + shift[a]) as f32),
+            q_wxyz: q32(quat_mul(turn, tp.q)),
+            amplitude_v: f.amplitude_v,
+            frame: frame as u32,
+            still: false,
+        })
+        .collect()
 }
 
 #[test]

@@ -43,6 +43,8 @@ pub struct FullEstimator {
     last_imu_us: Option<u64>,
     last_opt_us: Option<u64>,
     yaw_accum_rad: f32,
+    /// World yaw rate of the previous IMU sample, rad/s (the trapezoid's left end).
+    prev_yaw_rate_rad_s: f32,
     imu_dt_accum_s: f32,
     imu_seen: bool,
     last_gyro_z: f32,
@@ -137,6 +139,7 @@ impl FullEstimator {
             last_imu_us: None,
             last_opt_us: None,
             yaw_accum_rad: 0.0,
+            prev_yaw_rate_rad_s: 0.0,
             imu_dt_accum_s: 0.0,
             imu_seen: false,
             last_gyro_z: 0.0,
@@ -263,7 +266,18 @@ impl FullEstimator {
         self.imu_seen = true;
         self.last_gyro_z = s.gyro_rad_s[2];
         let rate = self.tilt.propagate(s.gyro_rad_s, s.accel_m_s2, dt);
-        self.yaw_accum_rad = (sf(self.yaw_accum_rad) + sf(rate) * sf(dt)).get();
+        // The trapezoid between this sample's rate and the previous one's: the rate at the
+        // interval's end alone would put the heading half a sample period ahead of the truth
+        // (5 ms at 100 Hz: 7 mrad in a 1.5 rad/s turn). After a gap (dt = 0) both ends are this
+        // sample's.
+        let prev = if gt(dt, 0.0) {
+            self.prev_yaw_rate_rad_s
+        } else {
+            rate
+        };
+        self.prev_yaw_rate_rad_s = rate;
+        let mean_rate = sf(0.5) * (sf(prev) + sf(rate));
+        self.yaw_accum_rad = (sf(self.yaw_accum_rad) + mean_rate * sf(dt)).get();
         self.imu_dt_accum_s = (sf(self.imu_dt_accum_s) + sf(dt)).get();
         // The accelerometer corrects once per optical frame; without frames, every 0.1 s.
         if gt(self.tilt.pending_s(), 0.1) {
@@ -930,6 +944,43 @@ fn sin_cos_small(d: f32) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     use super::{rotate_cs, rotate_cs_twice};
+
+    /// The heading a frame's prediction turns by is the integral of the yaw rate between the
+    /// IMU samples: in a turn whose rate ramps by 4 rad/s² (100 Hz samples of the exact rate,
+    /// level and at rest otherwise), exact to f32 rounding over 30 ms. The rate at each
+    /// interval's end alone would be 4 × 0.005 × 0.03 = 0.6 mrad ahead.
+    #[test]
+    fn heading_between_frames_is_the_rate_integral() {
+        use super::FullEstimator;
+        use crate::full::{FullConfig, ModelCalibration, ModelParams};
+        let cal = ModelCalibration::nominal(ModelParams::paper_default(2));
+        let mut est = FullEstimator::new(&FullConfig::default(), &cal);
+        let accel = 4.0f64;
+        let (t0, t1) = (0.5f64, 0.53f64);
+        let mut k = 0u64;
+        loop {
+            let t = k as f64 * 0.01;
+            if t > t1 + 1e-9 {
+                break;
+            }
+            let s = crate::ImuSample {
+                t_us: k * 10_000,
+                gyro_rad_s: [0.0, 0.0, (accel * t) as f32],
+                accel_m_s2: [0.0, 0.0, 9.81],
+            };
+            est.push_imu(&s);
+            if (t - t0).abs() < 1e-9 {
+                // What a frame at t0 would have taken.
+                est.yaw_accum_rad = 0.0;
+            }
+            k += 1;
+        }
+        let exact = 0.5 * accel * (t1 * t1 - t0 * t0);
+        let got = f64::from(est.yaw_accum_rad);
+        // Three additions of f32 rates near 2 rad/s times 0.01 s: ~1e-8 rad of rounding; the
+        // tilt filter turns the body rate into the world's by its (level) attitude.
+        assert!((got - exact).abs() < 1e-6, "{got} against {exact}");
+    }
 
     /// A million frames of heading kept by rotations alone (two per frame, the prediction's and
     /// the update's) and, as the EKF keeps it, as a wrapped f32 angle: both against the angle

@@ -1,0 +1,188 @@
+//! What full mode's errors are made of on one cell and seed of `inlock-sim compare`: the heading
+//! error's lag behind the truth in turns, and the height error's bias, spread and course over the
+//! run, with the filter's own standard deviation beside it for the first seconds.
+//!
+//!     cargo run --release -p inlock-sim --example error_structure -- \
+//!         --scenario data/scenarios/realistic.toml \
+//!         --calibration-scenario data/scenarios/realistic-calibration.toml \
+//!         --seed 3 --set receiver.height_m=3.0 --set robot.cruise_speed_m_s=0.1
+//!
+//! `--seed S` is the compare sweep's seed index: calibration run 1001 + 2S, evaluation run
+//! 1002 + 2S, as `inlock-sim compare` draws them; `--set` applies to both runs, `--full` to the
+//! estimator's full-mode configuration (`--full offset_learn_after_s=5`).
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use inlock_core::config::{Config, Mode};
+use inlock_core::{Estimate, Health};
+use inlock_sim::compare::{
+    WARMUP_S, apply_full_overrides, calibrate_both, full_config_for, run_mode, workspace_path,
+};
+use inlock_sim::math::{wrap, yaw};
+use inlock_sim::run::{Truth, interpolate, simulate};
+use inlock_sim::scenario::Scenario;
+use inlock_sim::sweep::config_for;
+
+#[derive(Parser)]
+struct Args {
+    /// Evaluation scenario.
+    #[arg(long, default_value = "data/scenarios/default.toml")]
+    scenario: String,
+    /// Calibration scenario.
+    #[arg(long, default_value = "data/scenarios/calibration.toml")]
+    calibration_scenario: String,
+    /// The compare sweep's seed index.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Evaluation duration, s (compare's default).
+    #[arg(long, default_value_t = 60.0)]
+    duration_s: f64,
+    /// Scenario overrides for both runs (`key=value`).
+    #[arg(long)]
+    set: Vec<String>,
+    /// Full-mode configuration overrides (`key=value`).
+    #[arg(long)]
+    full: Vec<String>,
+}
+
+/// Largest gap between reference samples to interpolate across, µs (as compare scores).
+const MAX_GAP_US: u64 = 50_000;
+
+fn main() -> Result<()> {
+    let a = Args::parse();
+    let mut cal_set = a.set.clone();
+    // As compare's cells: the Burger's 0.22 m/s limit raised with the cruise speed.
+    let speed = a
+        .set
+        .iter()
+        .find_map(|s| s.strip_prefix("robot.cruise_speed_m_s="))
+        .map(str::parse::<f64>)
+        .transpose()
+        .context("robot.cruise_speed_m_s")?;
+    if let Some(v) = speed {
+        cal_set.push(format!("robot.max_speed_m_s={}", v.max(0.22)));
+    }
+    let cal_sc = Scenario::load(&workspace_path(&a.calibration_scenario), &cal_set)?;
+    let mut eval_set = cal_set.clone();
+    eval_set.push(format!("duration_s={}", a.duration_s));
+    let sc = Scenario::load(&workspace_path(&a.scenario), &eval_set)?;
+    let cal = calibrate_both(&cal_sc, 1001 + 2 * a.seed)?;
+    if let Some(m) = &cal.model
+        && !m.usable()
+    {
+        bail!("the calibration's verdict is inadequate: full mode would not run");
+    }
+    let out = simulate(&sc, 1002 + 2 * a.seed);
+    let base = Config::paper_default();
+    let mut cfg = config_for(&sc, &base);
+    cfg.mode = Mode::Full;
+    cfg.full = full_config_for(&sc, &out, &apply_full_overrides(base.full, &a.full)?);
+    let est = run_mode(&cfg, &cal, &out)?;
+    let Some(t0) = est
+        .iter()
+        .find(|e| e.health.contains(Health::INITIALISED))
+        .map(|e| e.t_us)
+    else {
+        bail!("full mode never initialised");
+    };
+    heading_lag(&est, &out.truth, t0);
+    height_course(&est, &out.truth, t0);
+    Ok(())
+}
+
+/// The heading error against the truth's yaw rate: the least-squares lag (est = truth(t − lag)
+/// to first order) and the RMSE with and without it.
+fn heading_lag(est: &[Estimate], truth: &[Truth], t0: u64) {
+    let (mut ee, mut ww, mut we, mut n) = (0.0, 0.0, 0.0, 0.0);
+    for e in scored(est, t0) {
+        let at = |dt: i64| interpolate(truth, e.t_us.saturating_add_signed(dt), MAX_GAP_US);
+        let (Some(t), Some(b), Some(c)) = (at(0), at(-5_000), at(5_000)) else {
+            continue;
+        };
+        let err = wrap(yaw(e.q_wxyz.map(f64::from)) - t.yaw_rad());
+        let rate = wrap(c.yaw_rad() - b.yaw_rad()) / 0.01;
+        ee += err * err;
+        ww += rate * rate;
+        we += rate * err;
+        n += 1.0;
+    }
+    if n == 0.0 || ww == 0.0 {
+        println!("heading: nothing scored");
+        return;
+    }
+    let lag = -we / ww;
+    let left = (ee - we * we / ww).max(0.0);
+    println!(
+        "heading: RMSE {:.2} mrad; lag behind the truth {:.2} ms (RMS yaw rate {:.3} rad/s), \
+         RMSE without the lag's part {:.2} mrad",
+        1e3 * (ee / n).sqrt(),
+        1e3 * lag,
+        (ww / n).sqrt(),
+        1e3 * (left / n).sqrt()
+    );
+}
+
+/// The height error: mean, standard deviation and RMSE over the scored run, its mean in each
+/// sixth of the run, and the first 20 s second by second with the filter's standard deviation.
+fn height_course(est: &[Estimate], truth: &[Truth], t0: u64) {
+    let rows: Vec<(f64, f64, f64, f64, f64)> = est
+        .iter()
+        .filter(|e| e.t_us >= t0)
+        .filter_map(|e| {
+            let t = interpolate(truth, e.t_us, MAX_GAP_US)?;
+            let d = |k: usize| f64::from(e.position_m[k]) - t.position_m[k];
+            let sd = f64::from(e.position_cov_m2[8]).max(0.0).sqrt();
+            Some(((e.t_us - t0) as f64 * 1e-6, d(2), sd, d(0), d(1)))
+        })
+        .collect();
+    let scored: Vec<&(f64, f64, f64, f64, f64)> = rows.iter().filter(|r| r.0 >= WARMUP_S).collect();
+    let Some(last) = scored.last() else {
+        println!("height: nothing scored");
+        return;
+    };
+    let n = scored.len() as f64;
+    let mean = scored.iter().map(|r| r.1).sum::<f64>() / n;
+    let ms = scored.iter().map(|r| r.1 * r.1).sum::<f64>() / n;
+    let span = (last.0 - WARMUP_S).max(1e-9);
+    let mut sixths = [(0.0f64, 0usize); 6];
+    for r in &scored {
+        let k = (((r.0 - WARMUP_S) / span * 6.0) as usize).min(5);
+        sixths[k].0 += r.1;
+        sixths[k].1 += 1;
+    }
+    let sixths: Vec<String> = sixths
+        .iter()
+        .map(|(s, c)| format!("{:.0}", 1e3 * s / (*c).max(1) as f64))
+        .collect();
+    println!(
+        "height: mean {:.1} mm, std {:.1} mm, RMSE {:.1} mm; mean per sixth of the run (mm): {}",
+        1e3 * mean,
+        1e3 * (ms - mean * mean).max(0.0).sqrt(),
+        1e3 * ms.sqrt(),
+        sixths.join(", ")
+    );
+    println!("    t s    dz mm   sd mm    dx mm    dy mm");
+    let mut next = 0.0;
+    for r in rows.iter().take_while(|r| r.0 <= 20.0) {
+        if r.0 + 1e-6 >= next {
+            println!(
+                "{:7.1} {:8.1} {:7.1} {:8.1} {:8.1}",
+                r.0,
+                1e3 * r.1,
+                1e3 * r.2,
+                1e3 * r.3,
+                1e3 * r.4
+            );
+            next += 1.0;
+        }
+    }
+}
+
+/// The estimates compare scores: initialised, finite, after the warm-up.
+fn scored(est: &[Estimate], t0: u64) -> impl Iterator<Item = &Estimate> {
+    est.iter().filter(move |e| {
+        e.health.contains(Health::INITIALISED)
+            && (e.t_us.saturating_sub(t0)) as f64 * 1e-6 >= WARMUP_S
+            && e.q_wxyz.iter().all(|v| v.is_finite())
+    })
+}

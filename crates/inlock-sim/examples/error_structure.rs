@@ -43,6 +43,9 @@ struct Args {
     /// Full-mode configuration overrides (`key=value`).
     #[arg(long)]
     full: Vec<String>,
+    /// How much of the run the second-by-second table covers, s.
+    #[arg(long, default_value_t = 20.0)]
+    timeline_s: f64,
 }
 
 /// Largest gap between reference samples to interpolate across, µs (as compare scores).
@@ -86,7 +89,7 @@ fn main() -> Result<()> {
         bail!("full mode never initialised");
     };
     heading_lag(&est, &out.truth, t0);
-    height_course(&est, &out.truth, t0);
+    height_course(&est, &out.truth, t0, a.timeline_s);
     Ok(())
 }
 
@@ -123,31 +126,39 @@ fn heading_lag(est: &[Estimate], truth: &[Truth], t0: u64) {
 }
 
 /// The height error: mean, standard deviation and RMSE over the scored run, its mean in each
-/// sixth of the run, and the first 20 s second by second with the filter's standard deviation.
-fn height_course(est: &[Estimate], truth: &[Truth], t0: u64) {
-    let rows: Vec<(f64, f64, f64, f64, f64)> = est
+/// sixth of the run, and the first `timeline_s` second by second with the filter's standard
+/// deviation, the horizontal errors, the heading error and the channels the frame used.
+fn height_course(est: &[Estimate], truth: &[Truth], t0: u64, timeline_s: f64) {
+    let rows: Vec<Row> = est
         .iter()
         .filter(|e| e.t_us >= t0)
         .filter_map(|e| {
             let t = interpolate(truth, e.t_us, MAX_GAP_US)?;
             let d = |k: usize| f64::from(e.position_m[k]) - t.position_m[k];
-            let sd = f64::from(e.position_cov_m2[8]).max(0.0).sqrt();
-            Some(((e.t_us - t0) as f64 * 1e-6, d(2), sd, d(0), d(1)))
+            Some(Row {
+                t_s: (e.t_us - t0) as f64 * 1e-6,
+                dz: d(2),
+                sd_z: f64::from(e.position_cov_m2[8]).max(0.0).sqrt(),
+                dx: d(0),
+                dy: d(1),
+                dpsi: wrap(yaw(e.q_wxyz.map(f64::from)) - t.yaw_rad()),
+                coasting: e.health.contains(Health::COASTING),
+            })
         })
         .collect();
-    let scored: Vec<&(f64, f64, f64, f64, f64)> = rows.iter().filter(|r| r.0 >= WARMUP_S).collect();
+    let scored: Vec<&Row> = rows.iter().filter(|r| r.t_s >= WARMUP_S).collect();
     let Some(last) = scored.last() else {
         println!("height: nothing scored");
         return;
     };
     let n = scored.len() as f64;
-    let mean = scored.iter().map(|r| r.1).sum::<f64>() / n;
-    let ms = scored.iter().map(|r| r.1 * r.1).sum::<f64>() / n;
-    let span = (last.0 - WARMUP_S).max(1e-9);
+    let mean = scored.iter().map(|r| r.dz).sum::<f64>() / n;
+    let ms = scored.iter().map(|r| r.dz * r.dz).sum::<f64>() / n;
+    let span = (last.t_s - WARMUP_S).max(1e-9);
     let mut sixths = [(0.0f64, 0usize); 6];
     for r in &scored {
-        let k = (((r.0 - WARMUP_S) / span * 6.0) as usize).min(5);
-        sixths[k].0 += r.1;
+        let k = (((r.t_s - WARMUP_S) / span * 6.0) as usize).min(5);
+        sixths[k].0 += r.dz;
         sixths[k].1 += 1;
     }
     let sixths: Vec<String> = sixths
@@ -161,21 +172,40 @@ fn height_course(est: &[Estimate], truth: &[Truth], t0: u64) {
         1e3 * ms.sqrt(),
         sixths.join(", ")
     );
-    println!("    t s    dz mm   sd mm    dx mm    dy mm");
+    println!("    t s    dz mm   sd mm    dx mm    dy mm  dpsi mrad");
     let mut next = 0.0;
-    for r in rows.iter().take_while(|r| r.0 <= 20.0) {
-        if r.0 + 1e-6 >= next {
+    for r in rows.iter().take_while(|r| r.t_s <= timeline_s) {
+        if r.t_s + 1e-6 >= next {
             println!(
-                "{:7.1} {:8.1} {:7.1} {:8.1} {:8.1}",
-                r.0,
-                1e3 * r.1,
-                1e3 * r.2,
-                1e3 * r.3,
-                1e3 * r.4
+                "{:7.1} {:8.1} {:7.1} {:8.1} {:8.1} {:10.1}{}",
+                r.t_s,
+                1e3 * r.dz,
+                1e3 * r.sd_z,
+                1e3 * r.dx,
+                1e3 * r.dy,
+                1e3 * r.dpsi,
+                if r.coasting { "  coasting" } else { "" }
             );
             next += 1.0;
         }
     }
+}
+
+/// One estimate's errors against the truth.
+struct Row {
+    /// Time since the first initialisation, s.
+    t_s: f64,
+    /// Height error, m.
+    dz: f64,
+    /// The filter's standard deviation of the height, m.
+    sd_z: f64,
+    /// Horizontal errors, m.
+    dx: f64,
+    dy: f64,
+    /// Heading error, rad.
+    dpsi: f64,
+    /// The frame gave no fix (every channel rejected or saturated).
+    coasting: bool,
 }
 
 /// The estimates compare scores: initialised, finite, after the warm-up.

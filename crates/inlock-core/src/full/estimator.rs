@@ -268,15 +268,10 @@ impl FullEstimator {
         let rate = self.tilt.propagate(s.gyro_rad_s, s.accel_m_s2, dt);
         // The trapezoid between this sample's rate and the previous one's: the rate at the
         // interval's end alone would put the heading half a sample period ahead of the truth
-        // (5 ms at 100 Hz: 7 mrad in a 1.5 rad/s turn). After a gap (dt = 0) both ends are this
-        // sample's.
-        let prev = if gt(dt, 0.0) {
-            self.prev_yaw_rate_rad_s
-        } else {
-            rate
-        };
+        // (5 ms at 100 Hz: 7 mrad in a 1.5 rad/s turn). After a gap dt is 0, so the stale left
+        // end adds nothing.
+        let mean_rate = sf(0.5) * (sf(self.prev_yaw_rate_rad_s) + sf(rate));
         self.prev_yaw_rate_rad_s = rate;
-        let mean_rate = sf(0.5) * (sf(prev) + sf(rate));
         self.yaw_accum_rad = (sf(self.yaw_accum_rad) + mean_rate * sf(dt)).get();
         self.imu_dt_accum_s = (sf(self.imu_dt_accum_s) + sf(dt)).get();
         // The accelerometer corrects once per optical frame; without frames, every 0.1 s.

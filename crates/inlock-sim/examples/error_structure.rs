@@ -1,6 +1,7 @@
 //! What full mode's errors are made of on one cell and seed of `inlock-sim compare`: the heading
 //! error's lag behind the truth in turns, and the height error's bias, spread and course over the
-//! run, with the filter's own standard deviation beside it for the first seconds.
+//! run, with the filter's own standard deviations beside them for the first seconds; with
+//! `--residuals`, the calibrated model's residuals along the run's true poses.
 //!
 //!     cargo run --release -p inlock-sim --example error_structure -- \
 //!         --scenario data/scenarios/realistic.toml \
@@ -14,12 +15,14 @@
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use inlock_core::config::{Config, Mode};
-use inlock_core::{Estimate, Health};
+use inlock_core::full::ModelParams;
+use inlock_core::full::model::amplitudes;
+use inlock_core::{Estimate, Health, PD_COUNT};
 use inlock_sim::compare::{
     WARMUP_S, apply_full_overrides, calibrate_both, full_config_for, run_mode, workspace_path,
 };
 use inlock_sim::math::{wrap, yaw};
-use inlock_sim::run::{Truth, interpolate, simulate};
+use inlock_sim::run::{Event, SimOutput, Truth, interpolate, simulate};
 use inlock_sim::scenario::Scenario;
 use inlock_sim::sweep::config_for;
 
@@ -46,6 +49,9 @@ struct Args {
     /// How much of the run the second-by-second table covers, s.
     #[arg(long, default_value_t = 20.0)]
     timeline_s: f64,
+    /// Also print the calibrated model's residuals along the evaluation run's true poses.
+    #[arg(long)]
+    residuals: bool,
 }
 
 /// Largest gap between reference samples to interpolate across, µs (as compare scores).
@@ -90,7 +96,81 @@ fn main() -> Result<()> {
     };
     heading_lag(&est, &out.truth, t0);
     height_course(&est, &out.truth, t0, a.timeline_s);
+    if a.residuals
+        && let Some(m) = &cal.model
+    {
+        model_residuals(&m.params, &out, a.timeline_s);
+    }
     Ok(())
+}
+
+/// The calibrated model's residual `ln V_meas - ln V_model` per channel at the evaluation run's
+/// true pose (each LED's slot centre), each frame's mean over its channels removed (the common
+/// gain drift), averaged per second: what full mode's measurements say the model gets wrong
+/// where, before any filter. The run's own demodulator offsets are in it too (a few mV).
+fn model_residuals(params: &ModelParams, out: &SimOutput, timeline_s: f64) {
+    // The slot's centre: its end less half a slot (15 ms slots).
+    const HALF_SLOT_US: u64 = 7_500;
+    // Clipped by the ADC (3.3 V full scale): the estimator does not use these.
+    const SATURATED_V: f32 = 3.29;
+    let leds = params.leds_used();
+    let mut rows: Vec<(f64, Vec<f64>)> = Vec::new();
+    let t_first = out.truth.first().map_or(0, |t| t.t_us);
+    for e in &out.events {
+        let Event::Optical(f, ends) = e else { continue };
+        let mut r = vec![f64::NAN; PD_COUNT * leds];
+        for (i, end) in ends.iter().enumerate().take(leds) {
+            let Some(t) = interpolate(&out.truth, end.saturating_sub(HALF_SLOT_US), MAX_GAP_US)
+            else {
+                continue;
+            };
+            let pos = t.position_m.map(|v| v as f32);
+            let q = t.q_wxyz.map(|v| v as f32);
+            let pred = amplitudes(params, pos, q);
+            for j in 0..PD_COUNT {
+                let (vm, vp) = (f.amplitude_v[j][i], pred[j][i]);
+                if vm > 0.0 && vm < SATURATED_V && vp > 0.0 {
+                    r[j * leds + i] = f64::from(vm).ln() - f64::from(vp).ln();
+                }
+            }
+        }
+        let ok: Vec<f64> = r.iter().copied().filter(|v| v.is_finite()).collect();
+        if ok.is_empty() {
+            continue;
+        }
+        let mean = ok.iter().sum::<f64>() / ok.len() as f64;
+        rows.push((
+            f.t_us.saturating_sub(t_first) as f64 * 1e-6,
+            r.iter().map(|v| v - mean).collect(),
+        ));
+    }
+    let names: Vec<String> = (0..PD_COUNT)
+        .flat_map(|j| (0..leds).map(move |i| format!("{}{}", ["A", "B", "C"][j], i + 1)))
+        .collect();
+    println!(
+        "model residual along the true poses, ln V x 1e3, frame mean removed:\n    t s {}",
+        names.iter().map(|n| format!("{n:>7}")).collect::<String>()
+    );
+    let mut k = 0;
+    let mut second = 0.0;
+    while second < timeline_s && k < rows.len() {
+        let mut sums = vec![(0.0, 0usize); names.len()];
+        while k < rows.len() && rows[k].0 < second + 1.0 {
+            for (s, v) in sums.iter_mut().zip(&rows[k].1) {
+                if v.is_finite() {
+                    s.0 += v;
+                    s.1 += 1;
+                }
+            }
+            k += 1;
+        }
+        let cells: String = sums
+            .iter()
+            .map(|(s, c)| format!("{:7.1}", 1e3 * s / (*c).max(1) as f64))
+            .collect();
+        println!("{second:7.1} {cells}");
+        second += 1.0;
+    }
 }
 
 /// The heading error against the truth's yaw rate: the least-squares lag (est = truth(t − lag)
@@ -127,7 +207,8 @@ fn heading_lag(est: &[Estimate], truth: &[Truth], t0: u64) {
 
 /// The height error: mean, standard deviation and RMSE over the scored run, its mean in each
 /// sixth of the run, and the first `timeline_s` second by second with the filter's standard
-/// deviation, the horizontal errors, the heading error and the channels the frame used.
+/// deviation, the horizontal errors, the heading error with the filter's standard deviation,
+/// the true pose, and whether the frame coasted.
 fn height_course(est: &[Estimate], truth: &[Truth], t0: u64, timeline_s: f64) {
     let rows: Vec<Row> = est
         .iter()
@@ -142,6 +223,8 @@ fn height_course(est: &[Estimate], truth: &[Truth], t0: u64, timeline_s: f64) {
                 dx: d(0),
                 dy: d(1),
                 dpsi: wrap(yaw(e.q_wxyz.map(f64::from)) - t.yaw_rad()),
+                sd_psi: f64::from(e.yaw_var_rad2).max(0.0).sqrt(),
+                truth_xy_yaw: [t.position_m[0], t.position_m[1], t.yaw_rad()],
                 coasting: e.health.contains(Health::COASTING),
             })
         })
@@ -172,18 +255,24 @@ fn height_course(est: &[Estimate], truth: &[Truth], t0: u64, timeline_s: f64) {
         1e3 * ms.sqrt(),
         sixths.join(", ")
     );
-    println!("    t s    dz mm   sd mm    dx mm    dy mm  dpsi mrad");
+    println!(
+        "    t s    dz mm   sd mm    dx mm    dy mm  dpsi mrad    sd mrad |  x m    y m  yaw rad"
+    );
     let mut next = 0.0;
     for r in rows.iter().take_while(|r| r.t_s <= timeline_s) {
         if r.t_s + 1e-6 >= next {
             println!(
-                "{:7.1} {:8.1} {:7.1} {:8.1} {:8.1} {:10.1}{}",
+                "{:7.1} {:8.1} {:7.1} {:8.1} {:8.1} {:10.1} {:10.1} | {:5.2} {:6.2} {:8.2}{}",
                 r.t_s,
                 1e3 * r.dz,
                 1e3 * r.sd_z,
                 1e3 * r.dx,
                 1e3 * r.dy,
                 1e3 * r.dpsi,
+                1e3 * r.sd_psi,
+                r.truth_xy_yaw[0],
+                r.truth_xy_yaw[1],
+                r.truth_xy_yaw[2],
                 if r.coasting { "  coasting" } else { "" }
             );
             next += 1.0;
@@ -204,6 +293,10 @@ struct Row {
     dy: f64,
     /// Heading error, rad.
     dpsi: f64,
+    /// The filter's standard deviation of the heading, rad.
+    sd_psi: f64,
+    /// The true position (x, y), m, and heading, rad.
+    truth_xy_yaw: [f64; 3],
     /// The frame gave no fix (every channel rejected or saturated).
     coasting: bool,
 }

@@ -855,8 +855,8 @@ mod tests {
     /// every calibration judged adequate and every goal met at 2 m (`inlock-sim compare
     /// --scenario data/scenarios/realistic.toml --calibration-scenario
     /// data/scenarios/realistic-calibration.toml --heights 2.0 --speeds 0.2 --occlusion 0,0.1
-    /// --seeds 2` prints these cells). 3 m has its own test below; 1.5 m misses heading and
-    /// height at 0.1 m/s (design-notes.md, "Full mode in the realistic world").
+    /// --seeds 2` prints these cells). 3 m has its own test below; 1.5 m misses heading at
+    /// 0.1 m/s (design-notes.md, "Full mode in the realistic world").
     #[test]
     fn realistic_reduced_sweep_meets_every_goal_at_2_m() {
         let rows = realistic_compare(&[(2.0, 0.2, 0.0), (2.0, 0.2, 0.1)]);
@@ -875,9 +875,9 @@ mod tests {
     /// full mode meets the position, heading and divergence goals (`inlock-sim compare
     /// --scenario data/scenarios/realistic.toml --calibration-scenario
     /// data/scenarios/realistic-calibration.toml --heights 3.0 --speeds 0.1,0.5 --occlusion 0
-    /// --seeds 2` prints these cells). The height goal is not asserted: at 0.1 m/s over ten
-    /// seeds it misses by a few per cent, the models' residual error biasing the height, and
-    /// at 0.5 m/s two seeds leave 2.3 cm where ten give 1.7.
+    /// --seeds 2` prints these cells). The height goal is not asserted: ten seeds meet it
+    /// (1.53 / 1.61 cm), but two leave 2.05 cm at 0.1 m/s, the models' residual error biasing
+    /// one seed's height.
     #[test]
     fn realistic_reduced_sweep_at_3_m_meets_position_and_heading() {
         let rows = realistic_compare(&[(3.0, 0.1, 0.0), (3.0, 0.5, 0.0)]);

@@ -3,7 +3,7 @@
 //! uses. Host path: f64, allocation-free (the normal equations are fixed-size), so it also runs
 //! `no_std`.
 //!
-//! Parameters: per LED `ln gamma, sigma, n_x, n_y` and the coefficients of its pattern spline;
+//! Parameters: per LED `ln gamma`, the width as `1 / (2 sigma²)`, `n_x, n_y` and the coefficients of its pattern spline;
 //! PD B and C body positions `(x, y)` (A is the body origin by definition); relative
 //! responsivity `ln g` of B and C; the coefficients of the response spline common to the
 //! photodiodes ([`super::shape`]); optionally one additive offset per channel (which also takes
@@ -271,7 +271,7 @@ pub(super) fn pack(p: &ModelParams) -> [f64; NP] {
     for i in 0..MAX_LEDS {
         let l = &p.leds[i];
         v[Layout::led(i)] = libm::log(f64::from(l.gamma_v_m2.max(1e-9)));
-        v[Layout::led(i) + 1] = f64::from(l.sigma_rad);
+        v[Layout::led(i) + 1] = width_curvature(f64::from(l.sigma_rad));
         v[Layout::led(i) + 2] = f64::from(l.axis_xy[0]);
         v[Layout::led(i) + 3] = f64::from(l.axis_xy[1]);
     }
@@ -304,7 +304,7 @@ fn unpack(v: &[f64; NP], base: &ModelParams) -> ModelParams {
     let mut p = *base;
     for i in 0..MAX_LEDS {
         p.leds[i].gamma_v_m2 = libm::exp(v[Layout::led(i)]) as f32;
-        p.leds[i].sigma_rad = v[Layout::led(i) + 1] as f32;
+        p.leds[i].sigma_rad = width_of_curvature(v[Layout::led(i) + 1]) as f32;
         p.leds[i].axis_xy = [v[Layout::led(i) + 2] as f32, v[Layout::led(i) + 3] as f32];
     }
     p.pd_gain[0] = 1.0;
@@ -331,6 +331,19 @@ fn unpack(v: &[f64; NP], base: &ModelParams) -> ModelParams {
         p.pd_response.coefficients[m] = v[Layout::response(m)] as f32;
     }
     p
+}
+
+/// The fit's width parameter: the Gaussian's curvature `k = 1 / (2 sigma²)` in `ln V`, in which
+/// `ln V` is linear like in the gains and the spline coefficients. In `sigma` the fit was
+/// ill-conditioned: the width and the pattern spline trade off, and once `sigma` ran wide its
+/// derivative vanished and the fit could not bring it back.
+fn width_curvature(sigma: f64) -> f64 {
+    0.5 / (sigma * sigma).max(1e-12)
+}
+
+/// [`width_curvature`]'s inverse.
+fn width_of_curvature(k: f64) -> f64 {
+    libm::sqrt(0.5 / k.max(1e-12))
 }
 
 /// Sample geometry precomputed in f64.
@@ -425,11 +438,12 @@ pub(super) fn predict(
     ];
     let k0 = Layout::led(i);
     let axis = axis_from_xy(v[k0 + 2], v[k0 + 3]);
-    let sigma = v[k0 + 1];
-    if !(sigma > 1e-3) {
+    // A step to a pattern that does not fall off the axis loses the LED's channels, so the
+    // fit's steps keep `k` positive.
+    let k = v[k0 + 1];
+    if !(k > 0.0) {
         return None;
     }
-    let k = 0.5 / (sigma * sigma);
     let ln_gain = v[k0] + Layout::pd_gain(j).map_or(0.0, |kk| v[kk]);
     let mut shape = Shape::<f64>::none();
     shape.pattern.0 = base.leds[i].pattern.used_intervals();
@@ -1238,8 +1252,8 @@ fn relearn_pd_offsets(
 /// the residuals (the verdict's [`VerdictReason::StructureVersusAngle`](super::verdict::VerdictReason)),
 /// the richer pattern orders of [`INTERVAL_LADDER`] are fitted afresh in turn and the first the
 /// verdict passes is kept: a held-out cost summed over all angles can miss a knee that a few
-/// degrees' bin shows. Residuals above the noise at validated orders get the other orders
-/// ([`retry_other_orders`]). The richer fit is judged on its own data like any other; with at most
+/// degrees' bin shows; when none does, the simpler orders are fitted afresh too. Residuals above
+/// the noise at validated orders get the other orders ([`retry_other_orders`]). The richer fit is judged on its own data like any other; with at most
 /// `SPLINE_MAX_COEFFS` coefficients per LED against thousands of samples, what it absorbs of
 /// the noise is far below the verdict's limits.
 pub fn fit_model(
@@ -1267,12 +1281,13 @@ pub fn fit_model(
 /// [`fit_model`]'s retry, fitting other orders afresh with `fit_at` and keeping the first the
 /// verdict passes (otherwise `first` stands):
 /// - when `first`'s verdict finds structure versus angle: each richer pattern order of
-///   [`INTERVAL_LADDER`], the response order kept;
+///   [`INTERVAL_LADDER`], the response order kept, then the simpler ones from the simplest,
+///   then every order without a response correction;
 /// - when its residuals are above the noise although a shape correction was chosen: every
 ///   other order with a pattern correction, from the simplest, the response order kept and
 ///   then without a response correction. Validation judges each order by a training fit; the
 ///   final fit at the chosen orders can still end in a trap the others avoid
-///   (`docs/design-notes.md`, "3 m at 0.5 m/s").
+///   (`docs/design-notes.md`, "3 m at 0.5 m/s", and "The width as a curvature").
 fn retry_other_orders<C>(
     first: C,
     verdict_of: impl Fn(&C) -> Option<ModelVerdict>,
@@ -1289,15 +1304,18 @@ fn retry_other_orders<C>(
         return first;
     }
     let ladder = || INTERVAL_LADDER.iter().map(|&k| k as u8).filter(|&k| k > 0);
-    let same_response = ladder()
-        .filter(move |&k| !structure || k > p0)
+    // Structure asks for a richer shape first; then, as for residuals above the noise, every
+    // other order from the simplest (the final fit at a rich order can end in a trap that a
+    // simpler one avoids).
+    let richer = ladder()
+        .filter(move |&k| structure && k > p0)
         .map(move |k| (k, r0));
-    let no_response = (residuals && r0 > 0)
-        .then(ladder)
-        .into_iter()
-        .flatten()
-        .map(|k| (k, 0));
-    same_response
+    let simpler_or_any = ladder()
+        .filter(move |&k| !structure || k < p0)
+        .map(move |k| (k, r0));
+    let no_response = (r0 > 0).then(ladder).into_iter().flatten().map(|k| (k, 0));
+    richer
+        .chain(simpler_or_any)
         .chain(no_response)
         .filter(|&orders| orders != (p0, r0))
         .filter_map(|(p, r)| fit_at(p, r))
@@ -1505,9 +1523,36 @@ mod retry_tests {
         let (kept, tried) = retry(fit(1, 0, VerdictReason::StructureVersusAngle), u8::MAX);
         assert_eq!(kept, 1);
         assert_eq!(tried.last(), Some(&(top, 0)));
-        // Already at the top: nothing richer to try.
-        let (kept, tried) = retry(fit(top, 0, VerdictReason::StructureVersusAngle), 0);
-        assert_eq!((kept, tried.len()), (top, 0));
+        // Nothing richer fits: the simpler orders from the simplest, then without a response
+        // correction.
+        let (kept, tried) = retry(fit(2, 1, VerdictReason::StructureVersusAngle), u8::MAX);
+        assert_eq!(kept, 2);
+        assert_eq!(
+            tried,
+            [(4, 1), (top, 1), (1, 1), (1, 0), (2, 0), (4, 0), (top, 0)]
+        );
+    }
+
+    #[test]
+    fn structure_at_the_top_of_the_ladder_tries_the_simpler_orders() {
+        let top = SPLINE_MAX_INTERVALS as u8;
+        // Only orders up to 4 fit (a trap at the top): the simplest adequate one is kept.
+        let mut tried = Vec::new();
+        let kept = retry_other_orders(
+            Some(fit(top, 0, VerdictReason::StructureVersusAngle)),
+            |c| *c,
+            |p, r| {
+                tried.push((p, r));
+                let reason = if (2..=4).contains(&p) {
+                    VerdictReason::Fits
+                } else {
+                    VerdictReason::StructureVersusAngle
+                };
+                Some(Some(fit(p, r, reason)))
+            },
+        );
+        assert_eq!(kept.map(|v| v.pattern_intervals), Some(2));
+        assert_eq!(tried, [(1, 0), (2, 0)]);
     }
 
     #[test]

@@ -17,9 +17,10 @@ use clap::Parser;
 use inlock_core::config::{Config, Mode};
 use inlock_core::full::ModelParams;
 use inlock_core::full::model::amplitudes;
-use inlock_core::{Estimate, Health, PD_COUNT};
+use inlock_core::{Estimate, Health, OpticalFrame, PD_COUNT};
 use inlock_sim::compare::{
-    WARMUP_S, apply_full_overrides, calibrate_both, full_config_for, run_mode, workspace_path,
+    WARMUP_S, apply_full_overrides, calibrate_both, full_config_for, model_samples, run_mode,
+    workspace_path,
 };
 use inlock_sim::math::{wrap, yaw};
 use inlock_sim::run::{Event, SimOutput, Truth, interpolate, simulate};
@@ -99,51 +100,57 @@ fn main() -> Result<()> {
     if a.residuals
         && let Some(m) = &cal.model
     {
-        model_residuals(&m.params, &out, a.timeline_s);
+        // As compare's calibration: just below the ADC's full scale.
+        let saturation_v = (sc.optics.adc_full_scale_v - 0.01) as f32;
+        model_residuals(&m.params, &out, saturation_v, a.timeline_s);
     }
     Ok(())
 }
 
 /// The calibrated model's residual `ln V_meas - ln V_model` per channel at the evaluation run's
-/// true pose (each LED's slot centre), each frame's mean over its channels removed (the common
-/// gain drift), averaged per second: what full mode's measurements say the model gets wrong
-/// where, before any filter. The run's own demodulator offsets are in it too (a few mV).
-fn model_residuals(params: &ModelParams, out: &SimOutput, timeline_s: f64) {
-    // The slot's centre: its end less half a slot (15 ms slots).
-    const HALF_SLOT_US: u64 = 7_500;
-    // Clipped by the ADC (3.3 V full scale): the estimator does not use these.
-    const SATURATED_V: f32 = 3.29;
+/// true pose (each LED's slot centre, paired as the calibration pairs them: `model_samples`),
+/// each frame's mean over its channels removed (the common gain drift), averaged per second:
+/// what full mode's measurements say the model gets wrong where, before any filter. The run's
+/// own demodulator offsets are in it too (a few mV). Clipped channels are left out, as the
+/// estimator leaves them out.
+fn model_residuals(params: &ModelParams, out: &SimOutput, saturation_v: f32, timeline_s: f64) {
     let leds = params.leds_used();
-    let mut rows: Vec<(f64, Vec<f64>)> = Vec::new();
-    let t_first = out.truth.first().map_or(0, |t| t.t_us);
-    for e in &out.events {
-        let Event::Optical(f, ends) = e else { continue };
-        let mut r = vec![f64::NAN; PD_COUNT * leds];
-        for (i, end) in ends.iter().enumerate().take(leds) {
-            let Some(t) = interpolate(&out.truth, end.saturating_sub(HALF_SLOT_US), MAX_GAP_US)
-            else {
-                continue;
-            };
-            let pos = t.position_m.map(|v| v as f32);
-            let q = t.q_wxyz.map(|v| v as f32);
-            let pred = amplitudes(params, pos, q);
-            for j in 0..PD_COUNT {
-                let (vm, vp) = (f.amplitude_v[j][i], pred[j][i]);
-                if vm > 0.0 && vm < SATURATED_V && vp > 0.0 {
-                    r[j * leds + i] = f64::from(vm).ln() - f64::from(vp).ln();
+    let frames: Vec<(&OpticalFrame, [u64; 3])> = out
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Optical(f, ends) => Some((f, *ends)),
+            _ => None,
+        })
+        .collect();
+    let mut per_frame = vec![vec![f64::NAN; PD_COUNT * leds]; frames.len()];
+    for s in model_samples(frames.iter().copied(), &out.truth, 1) {
+        let pred = amplitudes(params, s.position_m, s.q_wxyz);
+        for j in 0..PD_COUNT {
+            for i in 0..leds {
+                let (vm, vp) = (s.amplitude_v[j][i], pred[j][i]);
+                if vm > 0.0 && vm < saturation_v && vp > 0.0 {
+                    per_frame[s.frame as usize][j * leds + i] = f64::from(vm / vp).ln();
                 }
             }
         }
-        let ok: Vec<f64> = r.iter().copied().filter(|v| v.is_finite()).collect();
-        if ok.is_empty() {
-            continue;
-        }
-        let mean = ok.iter().sum::<f64>() / ok.len() as f64;
-        rows.push((
-            f.t_us.saturating_sub(t_first) as f64 * 1e-6,
-            r.iter().map(|v| v - mean).collect(),
-        ));
     }
+    let t_first = out.truth.first().map_or(0, |t| t.t_us);
+    let rows: Vec<(f64, Vec<f64>)> = frames
+        .iter()
+        .zip(per_frame)
+        .filter_map(|((f, _), r)| {
+            let ok: Vec<f64> = r.iter().copied().filter(|v| v.is_finite()).collect();
+            if ok.is_empty() {
+                return None;
+            }
+            let mean = ok.iter().sum::<f64>() / ok.len() as f64;
+            Some((
+                f.t_us.saturating_sub(t_first) as f64 * 1e-6,
+                r.iter().map(|v| v - mean).collect(),
+            ))
+        })
+        .collect();
     let names: Vec<String> = (0..PD_COUNT)
         .flat_map(|j| (0..leds).map(move |i| format!("{}{}", ["A", "B", "C"][j], i + 1)))
         .collect();

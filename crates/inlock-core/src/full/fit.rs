@@ -3,8 +3,8 @@
 //! uses. Host path: f64, allocation-free (the normal equations are fixed-size), so it also runs
 //! `no_std`.
 //!
-//! Parameters: per LED `ln gamma`, the width as `1 / (2 sigma²)`, `n_x, n_y` and the coefficients of its pattern spline;
-//! PD B and C body positions `(x, y)` (A is the body origin by definition); relative
+//! Parameters: per LED `ln gamma`, the width as `1 / (2 sigma²)`, `n_x, n_y` and the
+//! coefficients of its pattern spline; PD B and C body positions `(x, y)` (A is the body origin by definition); relative
 //! responsivity `ln g` of B and C; the coefficients of the response spline common to the
 //! photodiodes ([`super::shape`]); optionally one additive offset per channel (which also takes
 //! up the part of reflected and ambient light that is constant over the run). The spline
@@ -1253,9 +1253,10 @@ fn relearn_pd_offsets(
 /// the richer pattern orders of [`INTERVAL_LADDER`] are fitted afresh in turn and the first the
 /// verdict passes is kept: a held-out cost summed over all angles can miss a knee that a few
 /// degrees' bin shows; when none does, the simpler orders are fitted afresh too. Residuals above
-/// the noise at validated orders get the other orders ([`retry_other_orders`]). The richer fit is judged on its own data like any other; with at most
-/// `SPLINE_MAX_COEFFS` coefficients per LED against thousands of samples, what it absorbs of
-/// the noise is far below the verdict's limits.
+/// the noise at validated orders get the other orders ([`retry_other_orders`]). The richer fit
+/// is judged on its own data like any other; with at most `SPLINE_MAX_COEFFS` coefficients per
+/// LED against thousands of samples, what it absorbs of the noise is far below the verdict's
+/// limits.
 pub fn fit_model(
     samples: &[ModelSample],
     init: &ModelParams,
@@ -1495,13 +1496,18 @@ mod retry_tests {
     /// Runs the retry from `first` in a world where the pattern orders in `adequate_from` and up
     /// fit; returns the kept fit's pattern order and the orders tried.
     fn retry(first: ModelVerdict, adequate_from: u8) -> (u8, Vec<(u8, u8)>) {
+        retry_where(first, |p| p >= adequate_from)
+    }
+
+    /// [`retry`] in a world where the pattern orders `fits` accepts fit.
+    fn retry_where(first: ModelVerdict, fits: impl Fn(u8) -> bool) -> (u8, Vec<(u8, u8)>) {
         let mut tried = Vec::new();
         let kept = retry_other_orders(
             Some(first),
             |c| *c,
             |p, r| {
                 tried.push((p, r));
-                let reason = if p >= adequate_from {
+                let reason = if fits(p) {
                     VerdictReason::Fits
                 } else {
                     VerdictReason::StructureVersusAngle
@@ -1536,22 +1542,11 @@ mod retry_tests {
     #[test]
     fn structure_at_the_top_of_the_ladder_tries_the_simpler_orders() {
         let top = SPLINE_MAX_INTERVALS as u8;
-        // Only orders up to 4 fit (a trap at the top): the simplest adequate one is kept.
-        let mut tried = Vec::new();
-        let kept = retry_other_orders(
-            Some(fit(top, 0, VerdictReason::StructureVersusAngle)),
-            |c| *c,
-            |p, r| {
-                tried.push((p, r));
-                let reason = if (2..=4).contains(&p) {
-                    VerdictReason::Fits
-                } else {
-                    VerdictReason::StructureVersusAngle
-                };
-                Some(Some(fit(p, r, reason)))
-            },
-        );
-        assert_eq!(kept.map(|v| v.pattern_intervals), Some(2));
+        // Only orders 2 to 4 fit (a trap at the top): the simplest adequate one is kept.
+        let (kept, tried) = retry_where(fit(top, 0, VerdictReason::StructureVersusAngle), |p| {
+            (2..=4).contains(&p)
+        });
+        assert_eq!(kept, 2);
         assert_eq!(tried, [(1, 0), (2, 0)]);
     }
 
